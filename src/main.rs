@@ -1,1 +1,59 @@
-fn main(){}
+//! `mag`: the command-line edge of the project. Each subcommand parses its arguments, calls the
+//! libraries and reports; errors become one clear message and a non-zero exit.
+
+mod bench;
+mod demo;
+mod eval;
+mod plot;
+mod policy;
+
+use clap::{Parser, Subcommand};
+
+/// Multi-agent GAIL for AUV target tracking.
+#[derive(Parser, Debug)]
+#[command(name = "mag", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Record expert demonstrations to a file.
+    Demo(demo::DemoArgs),
+    /// Run the paper's Monte Carlo tracking test on a policy.
+    Eval(eval::EvalArgs),
+    /// Measure throughput.
+    Bench(bench::BenchArgs),
+    /// Print a scene's resolved config, every field explicit.
+    Scene {
+        /// Built-in scene name or path to a scene TOML file.
+        scene: String,
+    },
+}
+
+fn main() -> std::process::ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Demo(a) => demo::run(a),
+        Command::Eval(a) => eval::run(a),
+        Command::Bench(a) => bench::run(a),
+        Command::Scene { scene } => mag_actor::scene::Scene::load(&scene)
+            .map(|s| print!("{}", s.to_toml()))
+            .map_err(Into::into),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

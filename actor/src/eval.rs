@@ -1,0 +1,261 @@
+//! The paper's Monte Carlo tracking test (section 4): episodes in which reaching the target does
+//! not end the episode, and the statistics of eqs. (12)-(14) and Tables 1-4.
+
+use std::sync::Arc;
+
+use mag_protocol::spaces::AUV_OBS_DIM;
+use serde::Serialize;
+
+use crate::auv_env::{AuvEnv, AuvModel, Mode};
+use crate::config::SceneConfig;
+use crate::env::{Env, EnvError, episode_seed};
+use crate::policy::Policy;
+
+/// What to run.
+#[derive(Debug, Clone, Copy)]
+pub struct EvalSettings {
+    /// Number of tracking episodes.
+    pub episodes: u32,
+    /// Steps per episode (N of eq. 13 per episode).
+    pub steps: u32,
+    /// Run seed; episode i starts from `episode_seed(seed, 0, i)`.
+    pub seed: u64,
+}
+
+/// Mean and sample variance (N - 1) of a series, computed in one pass (Welford).
+#[derive(Debug, Clone, Copy, Default)]
+struct Moments {
+    n: u64,
+    mean: f64,
+    m2: f64,
+}
+
+impl Moments {
+    fn push(&mut self, x: f64) {
+        self.n += 1;
+        let d = x - self.mean;
+        self.mean += d / self.n as f64;
+        self.m2 += d * (x - self.mean);
+    }
+
+    fn var(&self) -> f64 {
+        if self.n > 1 { self.m2 / (self.n - 1) as f64 } else { 0.0 }
+    }
+}
+
+/// Running moments of the distance and of both positions.
+#[derive(Debug, Clone, Copy, Default)]
+struct Tracking {
+    distance: Moments,
+    auv: [Moments; 2],
+    target: [Moments; 2],
+}
+
+impl Tracking {
+    fn push(&mut self, distance: f64, auv: [f64; 2], target: [f64; 2]) {
+        self.distance.push(distance);
+        for k in 0..2 {
+            self.auv[k].push(auv[k]);
+            self.target[k].push(target[k]);
+        }
+    }
+
+    fn mean_auv(&self) -> [f64; 2] {
+        [self.auv[0].mean, self.auv[1].mean]
+    }
+
+    fn mean_target(&self) -> [f64; 2] {
+        [self.target[0].mean, self.target[1].mean]
+    }
+}
+
+/// Statistics of one tracking episode.
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeStats {
+    /// Seed the episode started from.
+    pub seed: u64,
+    /// Mean distance between vehicle and target centres, eq. (13) (m).
+    pub mean_distance: f64,
+    /// Sample variance of the distance, eq. (14) (m^2).
+    pub var_distance: f64,
+    /// Mean vehicle coordinates (m), as in Tables 3 and 4.
+    pub mean_auv: [f64; 2],
+    /// Mean target coordinates (m).
+    pub mean_target: [f64; 2],
+    /// Obstacle contacts begun (collision violations, Table 2).
+    pub collisions: u32,
+    /// Fraction of steps within the capture distance epsilon.
+    pub within_epsilon: f64,
+    /// Step of the first capture, if any.
+    pub first_capture_step: Option<u32>,
+    /// Return of eq. (11) over the episode as training would have run it: up to the first
+    /// capture or collision, or the training step limit.
+    pub training_return: f64,
+}
+
+/// Max / min / mean / sample variance of a set of values, as in Table 1.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Spread {
+    pub max: f64,
+    pub min: f64,
+    pub mean: f64,
+    pub var: f64,
+}
+
+impl Spread {
+    pub fn of(values: impl IntoIterator<Item = f64>) -> Self {
+        let mut m = Moments::default();
+        let (mut max, mut min) = (f64::NEG_INFINITY, f64::INFINITY);
+        for v in values {
+            m.push(v);
+            max = max.max(v);
+            min = min.min(v);
+        }
+        Self { max, min, mean: m.mean, var: m.var() }
+    }
+}
+
+/// All steps of all episodes together.
+#[derive(Debug, Clone, Serialize)]
+pub struct Pooled {
+    /// Total steps.
+    pub steps: u64,
+    /// Eq. (13) over every step of every episode (m).
+    pub mean_distance: f64,
+    /// Eq. (14) over every step of every episode (m^2).
+    pub var_distance: f64,
+    pub mean_auv: [f64; 2],
+    pub mean_target: [f64; 2],
+    /// Collision violations over all episodes.
+    pub collisions: u32,
+    pub within_epsilon: f64,
+    /// Fraction of episodes with a capture.
+    pub capture_rate: f64,
+    /// Spread of `training_return` over episodes.
+    pub training_return: Spread,
+}
+
+/// The report of `mag eval`; this is also its JSON form.
+#[derive(Debug, Clone, Serialize)]
+pub struct EvalReport {
+    pub scene: String,
+    pub scene_hash: String,
+    pub policy: String,
+    pub episodes: u32,
+    pub steps_per_episode: u32,
+    pub seed: u64,
+    pub pooled: Pooled,
+    pub per_episode: Vec<EpisodeStats>,
+}
+
+/// The positions of one episode, step by step, for figures.
+#[derive(Debug, Clone, Default)]
+pub struct Trace {
+    pub auv: Vec<[f32; 2]>,
+    pub target: Vec<[f32; 2]>,
+    pub distance: Vec<f32>,
+}
+
+/// Runs the tracking test. Returns the report and the trace of every episode.
+pub fn evaluate(
+    scene: &SceneConfig,
+    scene_hash: u64,
+    policy: &mut dyn Policy,
+    settings: EvalSettings,
+) -> Result<(EvalReport, Vec<Trace>), EnvError> {
+    let model: Arc<AuvModel> = AuvModel::new(scene);
+    let mut env = AuvEnv::new(model, Mode::Tracking { steps: settings.steps });
+    let mut obs = vec![0.0f32; AUV_OBS_DIM];
+    let mut action = [0.0f32; 2];
+    let mut per_episode = Vec::with_capacity(settings.episodes as usize);
+    let mut traces = Vec::with_capacity(settings.episodes as usize);
+    let mut all = Tracking::default();
+    let mut within_total = 0u64;
+    for i in 0..settings.episodes {
+        let seed = episode_seed(settings.seed, 0, u64::from(i));
+        env.reset(seed, &mut obs)?;
+        policy.reset();
+        let mut ep = Tracking::default();
+        let mut trace = Trace::default();
+        let (mut collisions, mut within) = (0u32, 0u64);
+        let mut first_capture = None;
+        let mut ret = 0.0;
+        let mut training_over = false;
+        for step in 1..=settings.steps {
+            policy.act(&obs, &mut action);
+            let out = env.step(&action, &mut obs)?;
+            let info = out.info;
+            let (v, t) = (env.vehicle(), env.target());
+            let (va, ta) = ([v.x, v.y], [t.x, t.y]);
+            ep.push(info.distance, va, ta);
+            all.push(info.distance, va, ta);
+            trace.auv.push([v.x as f32, v.y as f32]);
+            trace.target.push([t.x as f32, t.y as f32]);
+            trace.distance.push(info.distance as f32);
+            collisions += u32::from(info.collision);
+            within += u64::from(info.captured);
+            if info.captured && first_capture.is_none() {
+                first_capture = Some(step);
+            }
+            if !training_over {
+                ret += f64::from(out.reward);
+                training_over =
+                    info.captured || info.collision || step >= scene.episode.max_steps;
+            }
+        }
+        within_total += within;
+        per_episode.push(EpisodeStats {
+            seed,
+            mean_distance: ep.distance.mean,
+            var_distance: ep.distance.var(),
+            mean_auv: ep.mean_auv(),
+            mean_target: ep.mean_target(),
+            collisions,
+            within_epsilon: within as f64 / f64::from(settings.steps.max(1)),
+            first_capture_step: first_capture,
+            training_return: ret,
+        });
+        traces.push(trace);
+    }
+    let steps = all.distance.n;
+    let episodes = per_episode.len().max(1) as f64;
+    let pooled = Pooled {
+        steps,
+        mean_distance: all.distance.mean,
+        var_distance: all.distance.var(),
+        mean_auv: all.mean_auv(),
+        mean_target: all.mean_target(),
+        collisions: per_episode.iter().map(|e| e.collisions).sum(),
+        within_epsilon: within_total as f64 / steps.max(1) as f64,
+        capture_rate: per_episode.iter().filter(|e| e.first_capture_step.is_some()).count() as f64 / episodes,
+        training_return: Spread::of(per_episode.iter().map(|e| e.training_return)),
+    };
+    let report = EvalReport {
+        scene: scene.name.clone(),
+        scene_hash: format!("{scene_hash:016x}"),
+        policy: policy.name(),
+        episodes: settings.episodes,
+        steps_per_episode: settings.steps,
+        seed: settings.seed,
+        pooled,
+        per_episode,
+    };
+    Ok((report, traces))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn moments_match_the_two_pass_formulas() {
+        let xs = [1.0, 4.0, 2.5, 7.0, -3.0];
+        let mut m = Moments::default();
+        xs.iter().for_each(|&x| m.push(x));
+        let mean = xs.iter().sum::<f64>() / 5.0;
+        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 4.0;
+        assert!((m.mean - mean).abs() < 1e-12 && (m.var() - var).abs() < 1e-12);
+        let s = Spread::of(xs);
+        assert_eq!((s.max, s.min), (7.0, -3.0));
+    }
+}

@@ -1,0 +1,86 @@
+//! `mag eval`: the paper's Monte Carlo tracking test.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::Args;
+use mag_actor::eval::{EvalReport, EvalSettings, evaluate};
+use mag_actor::scene::Scene;
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Built-in scene name or path to a scene TOML file.
+    #[arg(long, default_value = "scene1")]
+    scene: String,
+    /// Policy to evaluate.
+    #[arg(long, default_value = "expert")]
+    policy: String,
+    /// Number of tracking episodes.
+    #[arg(long, default_value_t = 20)]
+    episodes: u32,
+    /// Steps per episode.
+    #[arg(long, default_value_t = 2000)]
+    steps: u32,
+    /// Run seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Write the report as JSON to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Write PNG figures of the first episode into this folder.
+    #[arg(long)]
+    plot: Option<PathBuf>,
+}
+
+pub fn run(a: EvalArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.episodes > 0, "--episodes must be at least 1");
+    anyhow::ensure!(a.steps > 0, "--steps must be at least 1");
+    let scene = Scene::load(&a.scene)?;
+    let cfg = scene.auv()?;
+    let mut policy = crate::policy::resolve(&a.policy, cfg)?;
+    let settings = EvalSettings { episodes: a.episodes, steps: a.steps, seed: a.seed };
+    let (report, traces) = evaluate(cfg, scene.config_hash(), policy.as_mut(), settings)
+        .with_context(|| format!("evaluating in scene '{}'", cfg.name))?;
+    print_report(&report);
+    if let Some(path) = &a.json {
+        let text = serde_json::to_string_pretty(&report)?;
+        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    if let Some(dir) = &a.plot {
+        let files = crate::plot::episode_figures(dir, cfg, &traces[0], &report.policy)?;
+        for f in files {
+            println!("wrote {}", f.display());
+        }
+    }
+    Ok(())
+}
+
+fn print_report(r: &EvalReport) {
+    println!(
+        "scene {} | policy {} | {} episodes x {} steps | seed {}",
+        r.scene, r.policy, r.episodes, r.steps_per_episode, r.seed
+    );
+    println!("{:>4} {:>9} {:>9} {:>6} {:>8} {:>9} {:>9}", "ep", "d (m)", "Var_d", "CV", "<=eps", "capture@", "return");
+    for (i, e) in r.per_episode.iter().enumerate() {
+        let cap = e.first_capture_step.map_or("-".to_string(), |s| s.to_string());
+        println!(
+            "{:>4} {:>9.4} {:>9.4} {:>6} {:>8.3} {:>9} {:>9.4}",
+            i, e.mean_distance, e.var_distance, e.collisions, e.within_epsilon, cap, e.training_return
+        );
+    }
+    let p = &r.pooled;
+    println!(
+        "pooled: d = {:.4} m, Var_d = {:.4}, CV = {}, within eps = {:.3}, capture rate = {:.2}",
+        p.mean_distance, p.var_distance, p.collisions, p.within_epsilon, p.capture_rate
+    );
+    println!(
+        "        mean AUV ({:.4}, {:.4}), mean target ({:.4}, {:.4})",
+        p.mean_auv[0], p.mean_auv[1], p.mean_target[0], p.mean_target[1]
+    );
+    let t = &p.training_return;
+    println!(
+        "        training-episode return: max {:.4} min {:.4} mean {:.4} var {:.6}",
+        t.max, t.min, t.mean, t.var
+    );
+}
