@@ -81,7 +81,11 @@ fn sim(scene: &str, k: usize, steps: u64, repeats: usize) -> anyhow::Result<()> 
         }
         with_expert.push((rounds * k as u64) as f64 / t0.elapsed().as_secs_f64());
     }
-    println!("bench sim: scene {}, {k} environments, {} steps x {repeats} repeats, one thread", cfg.name, rounds * k as u64);
+    println!(
+        "bench sim: scene {}, {k} environments, {} steps x {repeats} repeats, one thread",
+        cfg.name,
+        rounds * k as u64
+    );
     for (name, v) in [("simulator only", env_only), ("simulator + expert", with_expert)] {
         let (lo, hi) = (v.iter().copied().fold(f64::MAX, f64::min), v.iter().copied().fold(0.0, f64::max));
         println!("  {name:<20} median {:>12.0} steps/s  (min {:.0}, max {:.0})", median(v), lo, hi);

@@ -61,7 +61,10 @@ fn print_report(r: &EvalReport) {
         "scene {} | policy {} | {} episodes x {} steps | seed {}",
         r.scene, r.policy, r.episodes, r.steps_per_episode, r.seed
     );
-    println!("{:>4} {:>9} {:>9} {:>6} {:>8} {:>9} {:>9}", "ep", "d (m)", "Var_d", "CV", "<=eps", "capture@", "return");
+    println!(
+        "{:>4} {:>9} {:>9} {:>6} {:>8} {:>9} {:>9}",
+        "ep", "d (m)", "Var_d", "CV", "<=eps", "capture@", "return"
+    );
     for (i, e) in r.per_episode.iter().enumerate() {
         let cap = e.first_capture_step.map_or("-".to_string(), |s| s.to_string());
         println!(

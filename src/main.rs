@@ -4,6 +4,7 @@
 mod bench;
 mod demo;
 mod eval;
+mod inspect;
 mod plot;
 mod policy;
 
@@ -23,6 +24,8 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Run the paper's Monte Carlo tracking test on a policy.
     Eval(eval::EvalArgs),
+    /// Check a demonstration file and summarise it.
+    Inspect(inspect::InspectArgs),
     /// Measure throughput.
     Bench(bench::BenchArgs),
     /// Print a scene's resolved config, every field explicit.
@@ -44,10 +47,11 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Inspect(a) => inspect::run(a),
         Command::Bench(a) => bench::run(a),
-        Command::Scene { scene } => mag_actor::scene::Scene::load(&scene)
-            .map(|s| print!("{}", s.to_toml()))
-            .map_err(Into::into),
+        Command::Scene { scene } => {
+            mag_actor::scene::Scene::load(&scene).map(|s| print!("{}", s.to_toml())).map_err(Into::into)
+        }
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

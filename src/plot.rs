@@ -18,7 +18,13 @@ pub struct Series<'a> {
 }
 
 /// A line chart of several series.
-pub fn line_chart(path: &Path, title: &str, x_label: &str, y_label: &str, series: &[Series]) -> anyhow::Result<()> {
+pub fn line_chart(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> anyhow::Result<()> {
     let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
     for p in series.iter().flat_map(|s| &s.points) {
         x0 = x0.min(p.0);
@@ -55,10 +61,17 @@ const AUV: RGBColor = RGBColor(31, 119, 180);
 const TARGET: RGBColor = RGBColor(214, 39, 40);
 
 /// Figures of one tracking episode: `x.png`, `y.png`, `distance.png`, `path.png`.
-pub fn episode_figures(dir: &Path, scene: &SceneConfig, trace: &Trace, policy: &str) -> anyhow::Result<Vec<PathBuf>> {
+pub fn episode_figures(
+    dir: &Path,
+    scene: &SceneConfig,
+    trace: &Trace,
+    policy: &str,
+) -> anyhow::Result<Vec<PathBuf>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut written = Vec::new();
-    let steps = |f: &dyn Fn(usize) -> f32| -> Vec<(f32, f32)> { (0..trace.distance.len()).map(|i| (i as f32, f(i))).collect() };
+    let steps = |f: &dyn Fn(usize) -> f32| -> Vec<(f32, f32)> {
+        (0..trace.distance.len()).map(|i| (i as f32, f(i))).collect()
+    };
     for (k, axis) in ["x", "y"].iter().enumerate() {
         let path = dir.join(format!("{axis}.png"));
         line_chart(

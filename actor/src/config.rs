@@ -326,11 +326,7 @@ pub struct InvalidField {
 }
 
 fn check(ok: bool, field: &str, message: &str) -> Result<(), InvalidField> {
-    if ok {
-        Ok(())
-    } else {
-        Err(InvalidField { field: field.into(), message: message.into() })
-    }
+    if ok { Ok(()) } else { Err(InvalidField { field: field.into(), message: message.into() }) }
 }
 
 fn positive(v: f64, field: &str) -> Result<(), InvalidField> {
@@ -349,8 +345,8 @@ impl SceneConfig {
         positive(v.mass, "vehicle.mass")?;
         positive(v.izz, "vehicle.izz")?;
         let coeffs = [
-            v.x_udot, v.y_vdot, v.y_rdot, v.n_vdot, v.n_rdot, v.x_uu, v.x_vr, v.x_rr, v.y_vv,
-            v.y_rr, v.y_uv, v.y_ur, v.y_uudr, v.n_vv, v.n_rr, v.n_uv, v.n_ur, v.n_uudr,
+            v.x_udot, v.y_vdot, v.y_rdot, v.n_vdot, v.n_rdot, v.x_uu, v.x_vr, v.x_rr, v.y_vv, v.y_rr, v.y_uv,
+            v.y_ur, v.y_uudr, v.n_vv, v.n_rr, v.n_uv, v.n_ur, v.n_uudr,
         ];
         check(coeffs.iter().all(|c| c.is_finite()), "vehicle", "coefficients must be finite")?;
         check(v.x_uu < 0.0, "vehicle.x_uu", "must be < 0 (drag opposes motion)")?;

@@ -199,8 +199,7 @@ pub fn evaluate(
             }
             if !training_over {
                 ret += f64::from(out.reward);
-                training_over =
-                    info.captured || info.collision || step >= scene.episode.max_steps;
+                training_over = info.captured || info.collision || step >= scene.episode.max_steps;
             }
         }
         within_total += within;

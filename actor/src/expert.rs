@@ -299,7 +299,6 @@ impl Policy for Expert {
         let (_, (tx, ty)) = self.path.at(s_a);
         let path_angle = ty.atan2(tx);
 
-
         let target_speed = self.target_speed(obs);
         let heading = s.atan2(c);
         let station = self.station_at(s_t, l_t - k.side_offset);
@@ -354,7 +353,8 @@ impl Policy for Expert {
         // and yaw-rate feedback scheduled by speed.
         let u_eff = u.max(0.2);
         let kappa_max = 1.0 / self.min_radius;
-        let kappa_d = (kappa + 2.0 * heading_err.clamp(-PI / 2.0, PI / 2.0).sin() / k.steering_lookahead
+        let kappa_d = (kappa
+            + 2.0 * heading_err.clamp(-PI / 2.0, PI / 2.0).sin() / k.steering_lookahead
             + if heading_err.abs() > PI / 2.0 { heading_err.signum() * kappa_max } else { 0.0 })
         .clamp(-kappa_max, kappa_max);
         let port_rudder = self.rudder_for(kappa_d) + k.yaw_rate_gain * (u_eff * kappa_d - r) / u_eff;

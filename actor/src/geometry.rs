@@ -103,7 +103,13 @@ impl World {
                 let p = if end > 0.0 { nose } else { tail };
                 let coord = if axis == 0 { p.0 } else { p.1 };
                 let limit = self.half - hull.radius;
-                let side = if coord > limit { -1.0 } else if coord < -limit { 1.0 } else { continue };
+                let side = if coord > limit {
+                    -1.0
+                } else if coord < -limit {
+                    1.0
+                } else {
+                    continue;
+                };
                 let depth = coord.abs() - limit;
                 let n = if axis == 0 { (side, 0.0) } else { (0.0, side) };
                 b.contact(inertia, p, n, depth);

@@ -41,7 +41,8 @@ impl Default for PendulumConfig {
 
 impl PendulumConfig {
     pub fn validate(&self) -> Result<(), InvalidField> {
-        let bad = |field: &str| InvalidField { field: field.into(), message: "must be a finite number > 0".into() };
+        let bad =
+            |field: &str| InvalidField { field: field.into(), message: "must be a finite number > 0".into() };
         for (v, f) in [
             (self.gravity, "gravity"),
             (self.max_torque, "max_torque"),

@@ -107,11 +107,8 @@ impl Hydrodynamics {
             + c.y_uv * u * v
             + (c.y_ur - m) * u * r
             + c.y_uudr * uu_d;
-        let n = c.n_vv * v * v.abs()
-            + c.n_rr * r * r.abs()
-            + c.n_uv * u * v
-            + c.n_ur * u * r
-            + c.n_uudr * uu_d;
+        let n =
+            c.n_vv * v * v.abs() + c.n_rr * r * r.abs() + c.n_uv * u * v + c.n_ur * u * r + c.n_uudr * uu_d;
         self.m_inv * Vector3::new(x, y, n)
     }
 

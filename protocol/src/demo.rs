@@ -131,11 +131,7 @@ impl Demonstrations {
 
     /// Number of episodes (steps that end one).
     pub fn episodes(&self) -> u64 {
-        self.terminated
-            .iter()
-            .zip(&self.truncated)
-            .filter(|(t, u)| **t || **u)
-            .count() as u64
+        self.terminated.iter().zip(&self.truncated).filter(|(t, u)| **t || **u).count() as u64
     }
 
     /// Appends one step.
@@ -151,10 +147,7 @@ impl Demonstrations {
             return Err(DemoProblem::StepShape { found: obs.len(), expected: self.header.obs_dim });
         }
         if action.len() != self.header.act_dim {
-            return Err(DemoProblem::StepShape {
-                found: action.len(),
-                expected: self.header.act_dim,
-            });
+            return Err(DemoProblem::StepShape { found: action.len(), expected: self.header.act_dim });
         }
         let step = self.len() as u64;
         if !(obs.iter().chain(action).all(|v| v.is_finite()) && reward.is_finite()) {
@@ -181,12 +174,7 @@ impl Demonstrations {
     }
 
     /// Refuses demonstrations recorded for another observation or action size or scene config.
-    pub fn check_matches(
-        &self,
-        obs_dim: usize,
-        act_dim: usize,
-        scene_hash: u64,
-    ) -> Result<(), DemoProblem> {
+    pub fn check_matches(&self, obs_dim: usize, act_dim: usize, scene_hash: u64) -> Result<(), DemoProblem> {
         let h = &self.header;
         if h.obs_dim != obs_dim {
             return Err(DemoProblem::ObsDim { found: h.obs_dim, expected: obs_dim });
@@ -227,8 +215,8 @@ impl Demonstrations {
                 out.extend_from_slice(&v.to_le_bytes());
             }
             out.extend_from_slice(&self.rewards[i].to_le_bytes());
-            let flags = u8::from(self.terminated[i]) * FLAG_TERMINATED
-                + u8::from(self.truncated[i]) * FLAG_TRUNCATED;
+            let flags =
+                u8::from(self.terminated[i]) * FLAG_TERMINATED + u8::from(self.truncated[i]) * FLAG_TRUNCATED;
             out.push(flags);
         }
         let crc = crc32fast::hash(&out);
@@ -244,25 +232,18 @@ impl Demonstrations {
         }
         let version = r.u32()?;
         if version != FORMAT_VERSION {
-            return Err(DemoProblem::UnsupportedVersion {
-                found: version,
-                supported: FORMAT_VERSION,
-            });
+            return Err(DemoProblem::UnsupportedVersion { found: version, supported: FORMAT_VERSION });
         }
         let obs_dim = dim(r.u32()?, "observation")?;
         let act_dim = dim(r.u32()?, "action")?;
         let scene_hash = r.u64()?;
         let name_len = usize::from(r.u16()?);
-        let scene = std::str::from_utf8(r.take(name_len)?)
-            .map_err(|_| DemoProblem::SceneName)?
-            .to_owned();
+        let scene = std::str::from_utf8(r.take(name_len)?).map_err(|_| DemoProblem::SceneName)?.to_owned();
         let episodes = r.u64()?;
         let steps = r.u64()?;
         let step_bytes = 4 * (obs_dim as u64 + act_dim as u64 + 1) + 1;
-        let needed = steps
-            .checked_mul(step_bytes)
-            .and_then(|b| b.checked_add(r.pos as u64 + 4))
-            .unwrap_or(u64::MAX);
+        let needed =
+            steps.checked_mul(step_bytes).and_then(|b| b.checked_add(r.pos as u64 + 4)).unwrap_or(u64::MAX);
         let found = bytes.len() as u64;
         if found < needed {
             return Err(DemoProblem::Truncated { needed, found });
@@ -337,18 +318,13 @@ impl Demonstrations {
 
     /// Reads and checks a file.
     pub fn read(path: &Path) -> Result<Self, DemoError> {
-        let bytes = std::fs::read(path)
-            .map_err(|source| DemoError::Io { path: path.to_owned(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| DemoError::Io { path: path.to_owned(), source })?;
         Self::decode(&bytes).map_err(|problem| DemoError::Invalid { path: path.to_owned(), problem })
     }
 
     fn check_closed(&self) -> Result<(), DemoProblem> {
         let last = self.len().checked_sub(1).ok_or(DemoProblem::Empty)?;
-        if self.terminated[last] || self.truncated[last] {
-            Ok(())
-        } else {
-            Err(DemoProblem::Unclosed)
-        }
+        if self.terminated[last] || self.truncated[last] { Ok(()) } else { Err(DemoProblem::Unclosed) }
     }
 }
 
@@ -368,12 +344,11 @@ struct Reader<'a> {
 
 impl<'a> Reader<'a> {
     fn take(&mut self, n: usize) -> Result<&'a [u8], DemoProblem> {
-        let end = self.pos.checked_add(n).filter(|&e| e <= self.bytes.len()).ok_or(
-            DemoProblem::Truncated {
+        let end =
+            self.pos.checked_add(n).filter(|&e| e <= self.bytes.len()).ok_or(DemoProblem::Truncated {
                 needed: (self.pos + n) as u64,
                 found: self.bytes.len() as u64,
-            },
-        )?;
+            })?;
         let s = &self.bytes[self.pos..end];
         self.pos = end;
         Ok(s)
@@ -416,8 +391,7 @@ mod tests {
             for s in 0..steps_per {
                 let x = (e * 100 + s) as f32;
                 let last = s + 1 == steps_per;
-                d.push(&[x, -x, 0.5], &[0.1, -0.2], -0.001, last && e % 2 == 0, last && e % 2 == 1)
-                    .unwrap();
+                d.push(&[x, -x, 0.5], &[0.1, -0.2], -0.001, last && e % 2 == 0, last && e % 2 == 1).unwrap();
             }
         }
         d

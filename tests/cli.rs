@@ -1,0 +1,162 @@
+//! The `mag` binary end to end: demonstrations, evaluation and clear errors on bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn mag(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_mag")).args(args).output().expect("mag runs")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mag-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn demo(dir: &Path) -> PathBuf {
+    let out = dir.join("scene1.demo");
+    let o =
+        mag(&["demo", "--scene", "scene1", "--episodes", "3", "--seed", "7", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", text(&o));
+    out
+}
+
+#[test]
+fn demo_writes_a_file_that_reads_back_with_the_scene_hash() {
+    let dir = scratch("demo");
+    let path = demo(&dir);
+    let d = mag_protocol::demo::Demonstrations::read(&path).unwrap();
+    let scene = mag_actor::scene::Scene::load("scene1").unwrap();
+    assert_eq!(d.episodes(), 3);
+    assert_eq!(d.header.scene, "scene1");
+    assert_eq!(d.header.scene_hash, scene.config_hash());
+    assert_eq!(d.header.obs_dim, mag_protocol::spaces::AUV_OBS_DIM);
+    let o = mag(&["inspect", path.to_str().unwrap()]);
+    assert!(o.status.success() && text(&o).contains("3 episodes"), "{}", text(&o));
+    // Same seed, same bytes.
+    let again = dir.join("again.demo");
+    let o = mag(&[
+        "demo",
+        "--scene",
+        "scene1",
+        "--episodes",
+        "3",
+        "--seed",
+        "7",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(o.status.success());
+    assert_eq!(std::fs::read(&path).unwrap(), std::fs::read(&again).unwrap());
+}
+
+#[test]
+fn corrupt_demo_files_are_refused_with_the_file_and_problem_named() {
+    let dir = scratch("corrupt");
+    let path = demo(&dir);
+    let bytes = std::fs::read(&path).unwrap();
+    let cases: [(&str, Vec<u8>, &str); 4] = [
+        ("truncated.demo", bytes[..bytes.len() / 2].to_vec(), "truncated"),
+        (
+            "flipped.demo",
+            {
+                let mut b = bytes.clone();
+                let i = b.len() - 100;
+                b[i] ^= 4;
+                b
+            },
+            "checksum",
+        ),
+        (
+            "version.demo",
+            {
+                let mut b = bytes.clone();
+                b[8] = 9;
+                b
+            },
+            "version 9",
+        ),
+        ("foreign.demo", b"PK\x03\x04 definitely not a demo".to_vec(), "magic"),
+    ];
+    for (name, content, expected) in cases {
+        let p = dir.join(name);
+        std::fs::write(&p, content).unwrap();
+        let o = mag(&["inspect", p.to_str().unwrap()]);
+        let t = text(&o);
+        assert!(!o.status.success(), "{name} was accepted");
+        assert!(t.contains(name) && t.contains(expected), "{name}: {t}");
+        assert!(!t.contains("panicked"), "{t}");
+    }
+}
+
+#[test]
+fn eval_reports_the_paper_metrics_as_json_and_figures() {
+    let dir = scratch("eval");
+    let json = dir.join("eval.json");
+    let plots = dir.join("plots");
+    let o = mag(&[
+        "eval",
+        "--scene",
+        "scene3",
+        "--policy",
+        "expert",
+        "--episodes",
+        "2",
+        "--steps",
+        "300",
+        "--seed",
+        "1",
+        "--json",
+        json.to_str().unwrap(),
+        "--plot",
+        plots.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["scene"], "scene3");
+    assert_eq!(v["episodes"], 2);
+    assert_eq!(v["pooled"]["steps"], 600);
+    for key in ["mean_distance", "var_distance", "collisions", "within_epsilon", "capture_rate"] {
+        assert!(v["pooled"][key].is_number(), "{key}");
+    }
+    assert_eq!(v["per_episode"].as_array().unwrap().len(), 2);
+    for f in ["x.png", "y.png", "distance.png", "path.png"] {
+        let bytes = std::fs::read(plots.join(f)).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG", "{f}");
+    }
+}
+
+#[test]
+fn bad_arguments_and_configs_are_clear_errors() {
+    let dir = scratch("bad");
+    let o = mag(&["eval", "--scene", "scene9"]);
+    assert!(!o.status.success() && text(&o).contains("unknown scene 'scene9'"), "{}", text(&o));
+    let o = mag(&["eval", "--episodes", "0"]);
+    assert!(!o.status.success() && text(&o).contains("--episodes"), "{}", text(&o));
+    let o = mag(&["eval", "--policy", "nonsense"]);
+    assert!(!o.status.success() && text(&o).contains("nonsense"), "{}", text(&o));
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "kind = \"auv\"\n[vehicle]\nmass = -3.0\n").unwrap();
+    let o = mag(&["eval", "--scene", bad.to_str().unwrap()]);
+    let t = text(&o);
+    assert!(!o.status.success() && t.contains("bad.toml") && t.contains("vehicle.mass"), "{t}");
+    let o = mag(&["demo", "--scene", "pendulum", "--out", dir.join("p.demo").to_str().unwrap()]);
+    assert!(!o.status.success() && text(&o).contains("AUV scene"), "{}", text(&o));
+    assert!(!text(&o).contains("panicked"));
+}
+
+#[test]
+fn scene_prints_a_resolved_config_that_loads_back() {
+    let dir = scratch("scene");
+    let o = mag(&["scene", "scene2"]);
+    assert!(o.status.success());
+    let path = dir.join("s2.toml");
+    std::fs::write(&path, &o.stdout).unwrap();
+    let back = mag_actor::scene::Scene::load(path.to_str().unwrap()).unwrap();
+    assert_eq!(back, mag_actor::scene::Scene::load("scene2").unwrap());
+}
