@@ -29,6 +29,10 @@ enum BenchWhat {
         /// Environment steps per repeat.
         #[arg(long, default_value_t = 2_000_000)]
         steps: u64,
+        /// Environment steps per repeat with the expert acting (it plans, so it is far slower
+        /// than the simulator).
+        #[arg(long, default_value_t = 20_000)]
+        expert_steps: u64,
         /// Repeats; the median is reported.
         #[arg(long, default_value_t = 5)]
         repeats: usize,
@@ -37,7 +41,9 @@ enum BenchWhat {
 
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
-        BenchWhat::Sim { scene, envs, steps, repeats } => sim(&scene, envs, steps, repeats),
+        BenchWhat::Sim { scene, envs, steps, expert_steps, repeats } => {
+            sim(&scene, envs, steps, expert_steps, repeats)
+        }
     }
 }
 
@@ -46,8 +52,11 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn sim(scene: &str, k: usize, steps: u64, repeats: usize) -> anyhow::Result<()> {
-    anyhow::ensure!(k > 0 && steps > 0 && repeats > 0, "--envs, --steps and --repeats must be at least 1");
+fn sim(scene: &str, k: usize, steps: u64, expert_steps: u64, repeats: usize) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        k > 0 && steps > 0 && expert_steps > 0 && repeats > 0,
+        "--envs, --steps, --expert-steps and --repeats must be at least 1"
+    );
     let scene = Scene::load(scene)?;
     let cfg = scene.auv()?;
     let model = AuvModel::new(cfg);
@@ -72,19 +81,21 @@ fn sim(scene: &str, k: usize, steps: u64, repeats: usize) -> anyhow::Result<()> 
         let mut venv = make()?;
         let mut experts: Vec<Expert> = (0..k).map(|_| Expert::new(cfg, ExpertConfig::default())).collect();
         let od = venv.obs_dim();
+        let expert_rounds = expert_steps.div_ceil(k as u64);
         let t0 = Instant::now();
-        for _ in 0..rounds {
+        for _ in 0..expert_rounds {
             for (i, e) in experts.iter_mut().enumerate() {
                 e.act(&venv.obs()[i * od..(i + 1) * od], &mut actions[2 * i..2 * i + 2]);
             }
             venv.step(&actions)?;
         }
-        with_expert.push((rounds * k as u64) as f64 / t0.elapsed().as_secs_f64());
+        with_expert.push((expert_rounds * k as u64) as f64 / t0.elapsed().as_secs_f64());
     }
     println!(
-        "bench sim: scene {}, {k} environments, {} steps x {repeats} repeats, one thread",
+        "bench sim: scene {}, {k} environments, {} steps ({} with the expert) x {repeats} repeats, one thread",
         cfg.name,
-        rounds * k as u64
+        rounds * k as u64,
+        expert_steps.div_ceil(k as u64) * k as u64
     );
     for (name, v) in [("simulator only", env_only), ("simulator + expert", with_expert)] {
         let (lo, hi) = (v.iter().copied().fold(f64::MAX, f64::min), v.iter().copied().fold(0.0, f64::max));

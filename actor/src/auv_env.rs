@@ -14,7 +14,7 @@ use crate::actuator::{ActuatorState, Actuators};
 use crate::config::SceneConfig;
 use crate::current::Current;
 use crate::env::{Env, EnvError, Step, check_action};
-use crate::geometry::{Body, Hull, Inertia, World, closest_on_segment};
+use crate::geometry::{Body, Contacts, Hull, Inertia, World, closest_on_segment};
 use crate::sensor::Sensor;
 use crate::target::{Loop, TargetState};
 use crate::vehicle::{Hydrodynamics, VehicleState};
@@ -73,6 +73,37 @@ impl AuvModel {
             sensor: Sensor::new(&cfg.sensor),
             cfg: cfg.clone(),
         })
+    }
+
+    /// Moves vehicle and actuators through one control step of `dt` seconds in `substeps` RK4
+    /// sub-steps towards the command `cmd` (thrust N, rudder rad), in a current `cur` (pool
+    /// frame, m/s), resolving contacts after every sub-step. Returns the contacts touched.
+    pub fn advance(
+        &self,
+        vehicle: &mut VehicleState,
+        act: &mut ActuatorState,
+        cmd: (f64, f64),
+        dt: f64,
+        substeps: u32,
+        cur: (f64, f64),
+    ) -> Contacts {
+        let h = dt / f64::from(substeps);
+        let mut touched = Contacts::default();
+        for _ in 0..substeps {
+            self.actuators.advance(act, cmd, h);
+            let mut v = self.hydro.rk4(vehicle, h, act.thrust, act.rudder, cur);
+            let (gx, gy) = v.body_to_world(v.u, v.v);
+            let mut body = Body { x: v.x, y: v.y, c: v.c, s: v.s, vx: gx + cur.0, vy: gy + cur.1, r: v.r };
+            let contacts = self.world.resolve(&self.hull, &self.inertia, &mut body);
+            if contacts.wall || contacts.obstacle {
+                (v.x, v.y, v.r) = (body.x, body.y, body.r);
+                (v.u, v.v) = v.world_to_body(body.vx - cur.0, body.vy - cur.1);
+            }
+            *vehicle = v;
+            touched.wall |= contacts.wall;
+            touched.obstacle |= contacts.obstacle;
+        }
+        touched
     }
 
     pub fn world(&self) -> &World {
@@ -194,7 +225,7 @@ impl Env for AuvEnv {
         let cfg = &m.cfg;
         self.rng = ChaCha8Rng::seed_from_u64(seed);
         self.current = Current::reset(&cfg.current, &mut self.rng);
-        self.target = TargetState::reset(&cfg.target, &m.path, &mut self.rng);
+        self.target = TargetState::reset(&m.path, &mut self.rng);
         let speed = self.target.loop_speed(&cfg.target);
         let (_, (tx, ty)) = m.path.at(self.target.s);
         self.target_vel = (speed * tx, speed * ty);
@@ -236,24 +267,11 @@ impl Env for AuvEnv {
         let cfg = &m.cfg;
         let cmd = m.actuators.command(action[0], action[1]);
         let dt = cfg.episode.dt;
-        let h = dt / f64::from(cfg.episode.substeps);
         let cur = self.current.velocity();
         let mut info = AuvInfo::default();
-        let mut touching = false;
-        for _ in 0..cfg.episode.substeps {
-            m.actuators.advance(&mut self.act, cmd, h);
-            let mut v = m.hydro.rk4(&self.vehicle, h, self.act.thrust, self.act.rudder, cur);
-            let (gx, gy) = v.body_to_world(v.u, v.v);
-            let mut body = Body { x: v.x, y: v.y, c: v.c, s: v.s, vx: gx + cur.0, vy: gy + cur.1, r: v.r };
-            let contacts = m.world.resolve(&m.hull, &m.inertia, &mut body);
-            if contacts.wall || contacts.obstacle {
-                (v.x, v.y, v.r) = (body.x, body.y, body.r);
-                (v.u, v.v) = v.world_to_body(body.vx - cur.0, body.vy - cur.1);
-            }
-            self.vehicle = v;
-            info.wall |= contacts.wall;
-            touching |= contacts.obstacle;
-        }
+        let contacts = m.advance(&mut self.vehicle, &mut self.act, cmd, dt, cfg.episode.substeps, cur);
+        info.wall = contacts.wall;
+        let touching = contacts.obstacle;
         info.collision = touching && !self.in_contact;
         self.in_contact = touching;
 

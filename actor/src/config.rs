@@ -161,7 +161,7 @@ impl Default for PoolConfig {
 }
 
 /// The target: it circles the loop wp1 (-h, -h) -> wp2 (h, -h) -> wp3 (h, h) -> wp4 (-h, h) -> wp1,
-/// counter-clockwise, with noise on its speed and a wandering lateral offset.
+/// counter-clockwise, with noise on its speed and heading, so it wanders smoothly about the loop.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TargetConfig {
@@ -174,9 +174,14 @@ pub struct TargetConfig {
     pub speed: f64,
     /// Standard deviation of the speed noise, as a fraction of the mean speed. Default 0.05.
     pub speed_noise: f64,
-    /// Standard deviation of the lateral offset from the loop (m). Default 0.1.
-    pub lateral_noise: f64,
-    /// Correlation time of both noises, Ornstein-Uhlenbeck processes (s). Default 5.
+    /// Standard deviation of the noise on the target's heading relative to its loop (rad).
+    /// Default 0.1.
+    pub heading_noise: f64,
+    /// The target steers back towards its loop with a heading of -offset / lateral_return
+    /// (m). Default 3.
+    pub lateral_return: f64,
+    /// Correlation time of the speed and heading noises, Ornstein-Uhlenbeck processes (s).
+    /// Default 5.
     pub noise_time: f64,
     /// Contact radius of the target (m). Default 0.25.
     pub radius: f64,
@@ -191,7 +196,8 @@ impl Default for TargetConfig {
             corner_radius: 6.0,
             speed: 0.5,
             speed_noise: 0.05,
-            lateral_noise: 0.1,
+            heading_noise: 0.1,
+            lateral_return: 3.0,
             noise_time: 5.0,
             radius: 0.25,
             return_time: 2.0,
@@ -374,7 +380,8 @@ impl SceneConfig {
         check(t.corner_radius <= t.half_size, "target.corner_radius", "must be <= half_size")?;
         positive(t.speed, "target.speed")?;
         non_negative(t.speed_noise, "target.speed_noise")?;
-        non_negative(t.lateral_noise, "target.lateral_noise")?;
+        non_negative(t.heading_noise, "target.heading_noise")?;
+        positive(t.lateral_return, "target.lateral_return")?;
         positive(t.noise_time, "target.noise_time")?;
         positive(t.radius, "target.radius")?;
         positive(t.return_time, "target.return_time")?;

@@ -55,31 +55,61 @@ impl Loop {
         if t < self.side || self.corner == 0.0 { 0.0 } else { 1.0 / self.corner }
     }
 
-    /// The loop's closest point to `p`: its arc length and the signed lateral distance of `p`
-    /// from it (m, positive to the left of the direction of travel, i.e. inside the loop).
-    pub fn project(&self, p: (f64, f64)) -> (f64, f64) {
+    /// For each of the loop's eight pieces (side, corner, side, ...), its closest point to `p`:
+    /// arc length, signed lateral distance of `p` (positive to the left of travel, i.e. inside
+    /// the loop) and distance.
+    fn pieces(&self, p: (f64, f64)) -> [(f64, f64, f64); 8] {
         let (h, rc) = (self.half, self.corner);
         let quarter = self.side + self.arc;
-        let mut best = (f64::INFINITY, 0.0, 0.0);
+        let mut out = [(0.0, 0.0, 0.0); 8];
         for k in 0..4 {
             // p in the frame of quarter 0 (undo k quarter turns).
             let q = rot(p, (4 - k) % 4);
             let base = k as f64 * quarter;
             let x = q.0.clamp(-h + rc, h - rc);
-            let d_line = (q.0 - x).hypot(q.1 + h);
-            if d_line < best.0 {
-                best = (d_line, base + x - (-h + rc), q.1 + h);
-            }
+            out[2 * k] = (base + x - (-h + rc), q.1 + h, (q.0 - x).hypot(q.1 + h));
             let (cx, cy) = (h - rc, -h + rc);
             let a = (q.1 - cy).atan2(q.0 - cx).clamp(-FRAC_PI_2, 0.0);
             let (px, py) = (cx + rc * a.cos(), cy + rc * a.sin());
-            let d_arc = (q.0 - px).hypot(q.1 - py);
-            if d_arc < best.0 {
-                let lateral = rc - (q.0 - cx).hypot(q.1 - cy);
-                best = (d_arc, base + self.side + rc * (a + FRAC_PI_2), lateral);
+            let lateral = rc - (q.0 - cx).hypot(q.1 - cy);
+            out[2 * k + 1] = (base + self.side + rc * (a + FRAC_PI_2), lateral, (q.0 - px).hypot(q.1 - py));
+        }
+        out
+    }
+
+    /// The loop's closest point to `p`: its arc length and the signed lateral distance of `p`
+    /// from it (m, positive to the left of the direction of travel, i.e. inside the loop).
+    pub fn project(&self, p: (f64, f64)) -> (f64, f64) {
+        let best = self.pieces(p).into_iter().min_by(|a, b| a.2.total_cmp(&b.2)).expect("eight pieces");
+        (best.0.rem_euclid(self.length()), best.1)
+    }
+
+    /// Like [`Loop::project`], but only over the pieces that come within `window` metres of arc
+    /// length `near`, so that a point near the loop's centre keeps the side it was following
+    /// instead of jumping to another. Returns arc length, lateral offset and distance.
+    pub fn project_near(&self, p: (f64, f64), near: f64, window: f64) -> (f64, f64, f64) {
+        let len = self.length();
+        let quarter = self.side + self.arc;
+        let near = near.rem_euclid(len);
+        let mut best = (near, 0.0, f64::INFINITY);
+        for (i, piece) in self.pieces(p).into_iter().enumerate() {
+            let start = (i / 2) as f64 * quarter + if i % 2 == 1 { self.side } else { 0.0 };
+            let end = start + if i % 2 == 1 { self.arc } else { self.side };
+            // Circular distance from `near` to the interval [start, end].
+            let gap = if (start..=end).contains(&near) {
+                0.0
+            } else {
+                let d = |a: f64| {
+                    let x = (a - near).rem_euclid(len);
+                    x.min(len - x)
+                };
+                d(start).min(d(end))
+            };
+            if gap <= window && piece.2 < best.2 {
+                best = piece;
             }
         }
-        (best.1.rem_euclid(self.length()), best.2)
+        (best.0.rem_euclid(len), best.1, best.2)
     }
 }
 
@@ -97,9 +127,12 @@ fn rot(v: (f64, f64), quarters: usize) -> (f64, f64) {
 pub struct TargetState {
     /// Arc length along the loop (m).
     pub s: f64,
-    /// Unit-variance Ornstein-Uhlenbeck states of the speed noise and lateral offset.
+    /// Unit-variance Ornstein-Uhlenbeck states of the speed and heading noises.
     pub speed_ou: f64,
-    pub lateral_ou: f64,
+    pub heading_ou: f64,
+    /// Offset from the loop to the left of travel (m), integrated from the heading deviation,
+    /// so the target's motion stays smooth.
+    pub lateral: f64,
     /// Displacement from the loop caused by pushes (m) and its rate (m/s).
     pub push: (f64, f64),
     pub push_vel: (f64, f64),
@@ -107,6 +140,9 @@ pub struct TargetState {
     pub x: f64,
     pub y: f64,
 }
+
+/// Largest heading deviation from the loop (rad).
+const MAX_DEVIATION: f64 = std::f64::consts::FRAC_PI_3;
 
 /// Exact one-step update of a unit-variance OU process with correlation time `tau`.
 fn ou<R: Rng>(z: f64, dt: f64, tau: f64, rng: &mut R) -> f64 {
@@ -117,20 +153,20 @@ fn ou<R: Rng>(z: f64, dt: f64, tau: f64, rng: &mut R) -> f64 {
 
 impl TargetState {
     /// A target at a random phase of its loop, noise drawn from its stationary distribution.
-    pub fn reset<R: Rng>(cfg: &TargetConfig, path: &Loop, rng: &mut R) -> Self {
+    pub fn reset<R: Rng>(path: &Loop, rng: &mut R) -> Self {
         let mut t = Self {
             s: rng.random_range(0.0..path.length()),
             speed_ou: StandardNormal.sample(rng),
-            lateral_ou: StandardNormal.sample(rng),
+            heading_ou: StandardNormal.sample(rng),
             ..Self::default()
         };
-        t.place(cfg, path);
+        t.place(path);
         t
     }
 
-    fn place(&mut self, cfg: &TargetConfig, path: &Loop) {
+    fn place(&mut self, path: &Loop) {
         let ((px, py), (tx, ty)) = path.at(self.s);
-        let l = cfg.lateral_noise * self.lateral_ou;
+        let l = self.lateral;
         self.x = px - l * ty + self.push.0;
         self.y = py + l * tx + self.push.1;
     }
@@ -143,8 +179,13 @@ impl TargetState {
     /// Advances the target by `dt` seconds.
     pub fn advance<R: Rng>(&mut self, cfg: &TargetConfig, path: &Loop, dt: f64, rng: &mut R) {
         self.speed_ou = ou(self.speed_ou, dt, cfg.noise_time, rng);
-        self.lateral_ou = ou(self.lateral_ou, dt, cfg.noise_time, rng);
-        self.s += self.loop_speed(cfg) * dt;
+        self.heading_ou = ou(self.heading_ou, dt, cfg.noise_time, rng);
+        // Heading deviation from the loop: noise, and a pull back towards the loop.
+        let dev = (cfg.heading_noise * self.heading_ou - self.lateral / cfg.lateral_return)
+            .clamp(-MAX_DEVIATION, MAX_DEVIATION);
+        let v = self.loop_speed(cfg);
+        self.s += v * dev.cos() * dt;
+        self.lateral += v * dev.sin() * dt;
         // Critically damped return to the loop, semi-implicit Euler.
         let w = 1.0 / cfg.return_time;
         for i in 0..2 {
@@ -156,7 +197,7 @@ impl TargetState {
             *v += (-w * w * *p - 2.0 * w * *v) * dt;
             *p += *v * dt;
         }
-        self.place(cfg, path);
+        self.place(path);
     }
 
     /// The vehicle's hull touched the target: move it out along `normal` (unit, from hull to
@@ -228,10 +269,10 @@ mod tests {
 
     #[test]
     fn a_pushed_target_returns_to_its_loop() {
-        let cfg = TargetConfig { speed_noise: 0.0, lateral_noise: 0.0, ..TargetConfig::default() };
+        let cfg = TargetConfig { speed_noise: 0.0, heading_noise: 0.0, ..TargetConfig::default() };
         let path = Loop::new(&cfg);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-        let mut t = TargetState::reset(&cfg, &path, &mut rng);
+        let mut t = TargetState::reset(&path, &mut rng);
         t.push((0.0, 1.0), 0.3, 1.0);
         for _ in 0..300 {
             t.advance(&cfg, &path, 0.1, &mut rng);
@@ -241,11 +282,37 @@ mod tests {
     }
 
     #[test]
+    fn heading_noise_wanders_smoothly_and_stays_near_the_loop() {
+        let cfg = TargetConfig { heading_noise: 0.3, speed_noise: 0.2, ..TargetConfig::default() };
+        let path = Loop::new(&cfg);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let mut t = TargetState::reset(&path, &mut rng);
+        let mut prev_v: Option<(f64, f64)> = None;
+        let (mut max_l, mut max_dv, mut sum_dv): (f64, f64, f64) = (0.0, 0.0, 0.0);
+        for _ in 0..20_000 {
+            let (x, y) = (t.x, t.y);
+            t.advance(&cfg, &path, 0.1, &mut rng);
+            let v = ((t.x - x) / 0.1, (t.y - y) / 0.1);
+            if let Some(p) = prev_v {
+                let dv = (v.0 - p.0).hypot(v.1 - p.1);
+                max_dv = max_dv.max(dv);
+                sum_dv += dv;
+            }
+            prev_v = Some(v);
+            max_l = max_l.max(t.lateral.abs());
+        }
+        assert!(max_l > 0.2 && max_l < 3.0, "{max_l}");
+        // A smooth path: the velocity changes little from one step to the next (an offset
+        // noise on the position would change it by metres per second).
+        assert!(max_dv < 0.2 && sum_dv / 20_000.0 < 0.05, "max {max_dv}, mean {}", sum_dv / 20_000.0);
+    }
+
+    #[test]
     fn mean_speed_follows_the_config() {
         let cfg = TargetConfig::default();
         let path = Loop::new(&cfg);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(2);
-        let mut t = TargetState::reset(&cfg, &path, &mut rng);
+        let mut t = TargetState::reset(&path, &mut rng);
         let s0 = t.s;
         for _ in 0..20_000 {
             t.advance(&cfg, &path, 0.1, &mut rng);

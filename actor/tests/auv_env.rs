@@ -79,7 +79,7 @@ fn an_ordinary_step_costs_one_thousandth() {
 fn still_target(mut cfg: SceneConfig) -> SceneConfig {
     cfg.target.speed = 1e-6;
     cfg.target.speed_noise = 0.0;
-    cfg.target.lateral_noise = 0.0;
+    cfg.target.heading_noise = 0.0;
     cfg
 }
 
