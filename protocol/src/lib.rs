@@ -1,10 +1,16 @@
 //! The contract between mag processes.
 //!
-//! Everything that two processes must agree on lives here: the observation and action spaces
-//! ([`spaces`]) and the demonstration file format ([`demo`]). Later layers (messages, codec,
-//! transport, policy snapshot) are added beside them; nothing here depends on a simulator or on a
-//! tensor library.
+//! Everything two processes must agree on lives here: the observation and action spaces
+//! ([`spaces`]), demonstration files ([`demo`]), key expressions ([`keys`]), messages
+//! ([`message`]) in their envelope ([`codec`]), the policy snapshot with the forward pass every
+//! process computes identically ([`snapshot`]), and the Zenoh transport ([`transport`]). Nothing
+//! here depends on a simulator or on a tensor library.
 
+pub mod codec;
 pub mod demo;
+pub mod floats;
 pub mod hash;
+pub mod keys;
+pub mod message;
+pub mod snapshot;
 pub mod spaces;

@@ -1,0 +1,459 @@
+//! The policy snapshot: everything an actor needs to act, and the pure-Rust forward pass every
+//! process computes identically (no tensor library).
+//!
+//! Network: observation -> normalise ((o - mean) / std, clamped to +-clip) -> hidden layers with
+//! an activation -> linear mean head; a state-independent log standard deviation per action.
+//! Weights are flat f32, layer after layer: the weight matrix `[inputs][outputs]` row-major, then
+//! the bias `[outputs]`. Saved to a file, the snapshot is the trained controller a vehicle runs.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::codec::{self, CodecError, Kind, Message};
+use crate::floats::Floats;
+
+/// Widest layer or observation a snapshot may have.
+pub const MAX_WIDTH: u32 = 4096;
+const HALF_LN_2PI: f32 = 0.918_938_5;
+
+/// The hidden layers' activation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Activation {
+    Tanh,
+    Relu,
+    /// x * sigmoid(x), as ML-Agents uses.
+    Swish,
+}
+
+/// A policy at one version.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PolicySnapshot {
+    /// Learner updates that produced it; actors tag their samples with it.
+    pub version: u64,
+    pub obs_dim: u32,
+    pub act_dim: u32,
+    /// Widths of the hidden layers.
+    pub hidden: Vec<u32>,
+    pub activation: Activation,
+    /// Observation normaliser: running mean and standard deviation (eps included), and the
+    /// clamp applied after normalising.
+    pub obs_mean: Floats,
+    pub obs_std: Floats,
+    pub obs_clip: f32,
+    /// All layers' weights and biases, see the module docs.
+    pub weights: Floats,
+    /// Log standard deviation of the Gaussian, per action.
+    pub log_std: Floats,
+}
+
+impl Message for PolicySnapshot {
+    const KIND: Kind = Kind::PolicySnapshot;
+}
+
+/// A snapshot whose parts do not fit together.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidSnapshot {
+    #[error("{what} is {found}, it must be 1..={MAX_WIDTH}")]
+    Width { what: &'static str, found: u32 },
+    #[error("{what} holds {found} values, the architecture needs {expected}")]
+    Length { what: &'static str, found: usize, expected: usize },
+    #[error("{what} holds a non-finite value at index {index}")]
+    NonFinite { what: &'static str, index: usize },
+    #[error("obs_std must be > 0 everywhere (index {index} is {value})")]
+    Std { index: usize, value: f32 },
+    #[error("obs_clip must be > 0, got {0}")]
+    Clip(f32),
+}
+
+/// A snapshot file that could not be read or written, with the file named.
+#[derive(Debug, thiserror::Error)]
+pub enum SnapshotFileError {
+    #[error("policy file {}: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("policy file {}: {source}", path.display())]
+    Codec {
+        path: PathBuf,
+        #[source]
+        source: CodecError,
+    },
+    #[error("policy file {}: {source}", path.display())]
+    Invalid {
+        path: PathBuf,
+        #[source]
+        source: InvalidSnapshot,
+    },
+}
+
+/// Buffers for the forward pass, reused across calls so that acting does not allocate.
+#[derive(Debug, Default, Clone)]
+pub struct Scratch {
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+/// How many observations the batched pass computes together (weights are read once per block).
+const BLOCK: usize = 4;
+
+impl PolicySnapshot {
+    /// Layer shapes (inputs, outputs), input layer first, mean head last.
+    pub fn layers(&self) -> Vec<(usize, usize)> {
+        let mut widths = vec![self.obs_dim as usize];
+        widths.extend(self.hidden.iter().map(|&h| h as usize));
+        widths.push(self.act_dim as usize);
+        widths.windows(2).map(|w| (w[0], w[1])).collect()
+    }
+
+    /// Number of weights and biases the architecture needs.
+    pub fn parameter_count(&self) -> usize {
+        self.layers().iter().map(|(i, o)| i * o + o).sum()
+    }
+
+    /// Checks that every part fits the architecture and every value is finite.
+    pub fn validate(&self) -> Result<(), InvalidSnapshot> {
+        let width = |what, v: u32| {
+            if (1..=MAX_WIDTH).contains(&v) { Ok(()) } else { Err(InvalidSnapshot::Width { what, found: v }) }
+        };
+        width("obs_dim", self.obs_dim)?;
+        width("act_dim", self.act_dim)?;
+        for &h in &self.hidden {
+            width("a hidden width", h)?;
+        }
+        let od = self.obs_dim as usize;
+        let parts: [(&'static str, &Floats, usize); 4] = [
+            ("obs_mean", &self.obs_mean, od),
+            ("obs_std", &self.obs_std, od),
+            ("weights", &self.weights, self.parameter_count()),
+            ("log_std", &self.log_std, self.act_dim as usize),
+        ];
+        for (what, v, expected) in parts {
+            if v.len() != expected {
+                return Err(InvalidSnapshot::Length { what, found: v.len(), expected });
+            }
+            if let Some(index) = v.first_non_finite() {
+                return Err(InvalidSnapshot::NonFinite { what, index });
+            }
+        }
+        if let Some(index) = self.obs_std.iter().position(|&s| s <= 0.0) {
+            return Err(InvalidSnapshot::Std { index, value: self.obs_std[index] });
+        }
+        if self.obs_clip.is_nan() || self.obs_clip <= 0.0 {
+            return Err(InvalidSnapshot::Clip(self.obs_clip));
+        }
+        Ok(())
+    }
+
+    fn normalise_into(&self, obs: &[f32], out: &mut Vec<f32>) {
+        out.clear();
+        let c = self.obs_clip;
+        out.extend(
+            obs.iter()
+                .zip(self.obs_mean.iter())
+                .zip(self.obs_std.iter())
+                .map(|((o, m), s)| ((o - m) / s).clamp(-c, c)),
+        );
+    }
+
+    /// The mean action for one observation, written into `out` (`act_dim` floats).
+    pub fn mean_action(&self, obs: &[f32], out: &mut [f32], scratch: &mut Scratch) {
+        assert_eq!(obs.len(), self.obs_dim as usize, "observation size");
+        assert_eq!(out.len(), self.act_dim as usize, "action size");
+        let Scratch { a, b } = scratch;
+        self.normalise_into(obs, a);
+        let mut offset = 0;
+        let layers = self.layers();
+        for (l, &(inputs, outputs)) in layers.iter().enumerate() {
+            let w = &self.weights[offset..offset + inputs * outputs];
+            let bias = &self.weights[offset + inputs * outputs..offset + inputs * outputs + outputs];
+            offset += inputs * outputs + outputs;
+            b.clear();
+            b.extend_from_slice(bias);
+            kernels::affine(&a[..inputs], w, b);
+            if l + 1 < layers.len() {
+                kernels::activate(self.activation, b);
+            }
+            std::mem::swap(a, b);
+        }
+        out.copy_from_slice(&a[..self.act_dim as usize]);
+    }
+
+    /// Mean actions for `n = obs.len() / obs_dim` observations, written into `out`
+    /// (`n * act_dim` floats).
+    pub fn mean_actions(&self, obs: &[f32], out: &mut [f32], scratch: &mut Scratch) {
+        let (od, ad) = (self.obs_dim as usize, self.act_dim as usize);
+        assert_eq!(obs.len() % od, 0, "observation batch size");
+        let n = obs.len() / od;
+        assert_eq!(out.len(), n * ad, "action batch size");
+        let layers = self.layers();
+        let widest = layers.iter().map(|l| l.0.max(l.1)).max().unwrap_or(od);
+        let Scratch { a, b } = scratch;
+        for start in (0..n).step_by(BLOCK) {
+            let rows = BLOCK.min(n - start);
+            a.clear();
+            a.resize(BLOCK * widest, 0.0);
+            let mut norm = Vec::new();
+            for r in 0..rows {
+                let o = &obs[(start + r) * od..(start + r + 1) * od];
+                self.normalise_into(o, &mut norm);
+                a[r * widest..r * widest + od].copy_from_slice(&norm);
+            }
+            let mut offset = 0;
+            for (l, &(inputs, outputs)) in layers.iter().enumerate() {
+                let w = &self.weights[offset..offset + inputs * outputs];
+                let bias = &self.weights[offset + inputs * outputs..offset + inputs * outputs + outputs];
+                offset += inputs * outputs + outputs;
+                b.clear();
+                b.resize(BLOCK * widest, 0.0);
+                for r in 0..BLOCK {
+                    b[r * widest..r * widest + outputs].copy_from_slice(bias);
+                }
+                kernels::affine_block(a, w, b, widest, inputs, outputs);
+                if l + 1 < layers.len() {
+                    for r in 0..rows {
+                        kernels::activate(self.activation, &mut b[r * widest..r * widest + outputs]);
+                    }
+                }
+                std::mem::swap(a, b);
+            }
+            for r in 0..rows {
+                out[(start + r) * ad..(start + r + 1) * ad].copy_from_slice(&a[r * widest..r * widest + ad]);
+            }
+        }
+    }
+
+    /// Samples an action from the Gaussian policy with the caller's RNG; returns its
+    /// log-probability (summed over action dimensions).
+    pub fn sample_action<R: Rng>(
+        &self,
+        obs: &[f32],
+        out: &mut [f32],
+        scratch: &mut Scratch,
+        rng: &mut R,
+    ) -> f32 {
+        self.mean_action(obs, out, scratch);
+        self.sample_around(out, rng)
+    }
+
+    /// Turns mean actions (in place) into a sample; returns its log-probability.
+    pub fn sample_around<R: Rng>(&self, mean: &mut [f32], rng: &mut R) -> f32 {
+        let mut logp = 0.0;
+        for (m, &ls) in mean.iter_mut().zip(self.log_std.iter()) {
+            let eps: f32 = rng.sample(rand_distr::StandardNormal);
+            *m += ls.exp() * eps;
+            logp += -0.5 * eps * eps - ls - HALF_LN_2PI;
+        }
+        logp
+    }
+
+    /// Log-probability of `action` under the Gaussian around `mean`.
+    pub fn log_prob(&self, mean: &[f32], action: &[f32]) -> f32 {
+        mean.iter()
+            .zip(action)
+            .zip(self.log_std.iter())
+            .map(|((m, a), ls)| {
+                let z = (a - m) / ls.exp();
+                -0.5 * z * z - ls - HALF_LN_2PI
+            })
+            .sum()
+    }
+
+    /// Writes the snapshot to a file crash-safely (temporary file, sync, rename).
+    pub fn save(&self, path: &Path) -> Result<(), SnapshotFileError> {
+        let io = |source| SnapshotFileError::Io { path: path.to_owned(), source };
+        self.validate().map_err(|source| SnapshotFileError::Invalid { path: path.to_owned(), source })?;
+        let bytes = codec::encode(self)
+            .map_err(|source| SnapshotFileError::Codec { path: path.to_owned(), source })?;
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(io)?;
+        }
+        let mut tmp_name = path.file_name().unwrap_or_default().to_owned();
+        tmp_name.push(".tmp");
+        let tmp = path.with_file_name(tmp_name);
+        let mut f = std::fs::File::create(&tmp).map_err(io)?;
+        f.write_all(&bytes).map_err(io)?;
+        f.sync_all().map_err(io)?;
+        drop(f);
+        std::fs::rename(&tmp, path).map_err(io)
+    }
+
+    /// Reads and checks a snapshot file.
+    pub fn load(path: &Path) -> Result<Self, SnapshotFileError> {
+        let bytes =
+            std::fs::read(path).map_err(|source| SnapshotFileError::Io { path: path.to_owned(), source })?;
+        let snap: PolicySnapshot = codec::decode(&bytes)
+            .map_err(|source| SnapshotFileError::Codec { path: path.to_owned(), source })?;
+        snap.validate().map_err(|source| SnapshotFileError::Invalid { path: path.to_owned(), source })?;
+        Ok(snap)
+    }
+}
+
+/// The arithmetic of the forward pass, written so that LLVM vectorises it, and compiled a
+/// second time for AVX2 + FMA, chosen at run time where the processor has them.
+mod kernels {
+    use super::Activation;
+
+    /// y += x W, W `[x.len()][y.len()]` row-major: one scaled row added per input, which
+    /// vectorises over the outputs.
+    #[inline(always)]
+    fn affine_generic(x: &[f32], w: &[f32], y: &mut [f32]) {
+        let n = y.len();
+        for (xi, row) in x.iter().zip(w.chunks_exact(n)) {
+            for (yj, wj) in y.iter_mut().zip(row) {
+                *yj += xi * wj;
+            }
+        }
+    }
+
+    /// The same for `BLOCK` rows of `a` (stride `stride`), reading each weight row once.
+    #[inline(always)]
+    fn affine_block_generic(
+        a: &[f32],
+        w: &[f32],
+        b: &mut [f32],
+        stride: usize,
+        inputs: usize,
+        outputs: usize,
+    ) {
+        let (b0, rest) = b.split_at_mut(stride);
+        let (b1, rest) = rest.split_at_mut(stride);
+        let (b2, b3) = rest.split_at_mut(stride);
+        let (y0, y1, y2, y3) =
+            (&mut b0[..outputs], &mut b1[..outputs], &mut b2[..outputs], &mut b3[..outputs]);
+        for (i, row) in w.chunks_exact(outputs).take(inputs).enumerate() {
+            let (x0, x1, x2, x3) = (a[i], a[stride + i], a[2 * stride + i], a[3 * stride + i]);
+            let ys = y0.iter_mut().zip(y1.iter_mut()).zip(y2.iter_mut()).zip(y3.iter_mut());
+            for ((((v0, v1), v2), v3), wj) in ys.zip(row) {
+                *v0 += x0 * wj;
+                *v1 += x1 * wj;
+                *v2 += x2 * wj;
+                *v3 += x3 * wj;
+            }
+        }
+    }
+
+    /// exp(x) for x in [-87, 88] with a relative error near 2e-7: 2^k e^f with the argument
+    /// reduced in two parts (Cody-Waite) and a polynomial for e^f, branch-free so that loops
+    /// over it vectorise.
+    #[inline(always)]
+    fn exp(x: f32) -> f32 {
+        const LN2_HI: f32 = 0.693_359_4;
+        const LN2_LO: f32 = -2.121_944_4e-4;
+        let x = x.clamp(-87.0, 88.0);
+        // Round to nearest with the 1.5 * 2^23 trick (vectorises without SSE4.1).
+        let k = (x * std::f32::consts::LOG2_E + 12_582_912.0) - 12_582_912.0;
+        let f = (x - k * LN2_HI) - k * LN2_LO;
+        let p = 1.0
+            + f * (1.0
+                + f * (0.5
+                    + f * (1.0 / 6.0
+                        + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0 + f / 5040.0))))));
+        p * f32::from_bits((((k as i32) + 127) as u32) << 23)
+    }
+
+    #[inline(always)]
+    fn activate_generic(act: Activation, y: &mut [f32]) {
+        match act {
+            Activation::Tanh => y.iter_mut().for_each(|v| {
+                let e = exp(2.0 * v.clamp(-9.0, 9.0));
+                *v = (e - 1.0) / (e + 1.0);
+            }),
+            Activation::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Activation::Swish => y.iter_mut().for_each(|v| *v /= 1.0 + exp(-v.clamp(-80.0, 80.0))),
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    mod avx2 {
+        use super::Activation;
+
+        #[target_feature(enable = "avx2,fma")]
+        pub fn affine(x: &[f32], w: &[f32], y: &mut [f32]) {
+            super::affine_generic(x, w, y)
+        }
+
+        #[target_feature(enable = "avx2,fma")]
+        pub fn affine_block(
+            a: &[f32],
+            w: &[f32],
+            b: &mut [f32],
+            stride: usize,
+            inputs: usize,
+            outputs: usize,
+        ) {
+            super::affine_block_generic(a, w, b, stride, inputs, outputs)
+        }
+
+        #[target_feature(enable = "avx2,fma")]
+        pub fn activate(act: Activation, y: &mut [f32]) {
+            super::activate_generic(act, y)
+        }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn has_avx2() -> bool {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
+    }
+
+    pub fn affine(x: &[f32], w: &[f32], y: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: the processor was just checked to have AVX2 and FMA.
+            return unsafe { avx2::affine(x, w, y) };
+        }
+        affine_generic(x, w, y)
+    }
+
+    pub fn affine_block(a: &[f32], w: &[f32], b: &mut [f32], stride: usize, inputs: usize, outputs: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: the processor was just checked to have AVX2 and FMA.
+            return unsafe { avx2::affine_block(a, w, b, stride, inputs, outputs) };
+        }
+        affine_block_generic(a, w, b, stride, inputs, outputs)
+    }
+
+    pub fn activate(act: Activation, y: &mut [f32]) {
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: the processor was just checked to have AVX2 and FMA.
+            return unsafe { avx2::activate(act, y) };
+        }
+        activate_generic(act, y)
+    }
+
+    #[cfg(test)]
+    mod tests {
+        #[test]
+        fn exp_matches_the_standard_library() {
+            let mut x = -80.0f32;
+            while x < 80.0 {
+                let (a, b) = (super::exp(x), x.exp());
+                assert!(((a - b) / b).abs() < 5e-7, "{x}: {a} vs {b}");
+                x += 0.173;
+            }
+        }
+
+        #[test]
+        fn activations_match_their_definitions() {
+            for act in [super::Activation::Tanh, super::Activation::Swish, super::Activation::Relu] {
+                let xs: Vec<f32> = (-400..400).map(|i| i as f32 * 0.03).collect();
+                let mut ys = xs.clone();
+                super::activate(act, &mut ys);
+                for (x, y) in xs.iter().zip(&ys) {
+                    let want = match act {
+                        super::Activation::Tanh => x.tanh(),
+                        super::Activation::Swish => x / (1.0 + (-x).exp()),
+                        super::Activation::Relu => x.max(0.0),
+                    };
+                    assert!((y - want).abs() < 1e-6, "{act:?} {x}: {y} vs {want}");
+                }
+            }
+        }
+    }
+}
