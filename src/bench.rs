@@ -17,6 +17,12 @@ pub struct BenchArgs {
 
 #[derive(Subcommand, Debug)]
 enum BenchWhat {
+    /// The policy forward pass, the codec, and Zenoh on loopback (throughput and latency).
+    Protocol {
+        /// Repeats; the median is reported.
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
     /// Environment steps per second on one thread: dynamics, target, current, sensor, reward
     /// and observation, with environments reset as their episodes end.
     Sim {
@@ -41,6 +47,7 @@ enum BenchWhat {
 
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
+        BenchWhat::Protocol { repeats } => crate::bench_protocol::run(repeats),
         BenchWhat::Sim { scene, envs, steps, expert_steps, repeats } => {
             sim(&scene, envs, steps, expert_steps, repeats)
         }

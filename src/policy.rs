@@ -1,14 +1,26 @@
 //! Resolving `--policy` arguments to something that acts.
 
-use anyhow::bail;
+use std::path::Path;
+
 use mag_actor::config::SceneConfig;
 use mag_actor::expert::{Expert, ExpertConfig};
 use mag_actor::policy::Policy;
+use mag_actor::snapshot_policy::SnapshotPolicy;
+use mag_protocol::snapshot::PolicySnapshot;
+use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 
-/// `expert`, the built-in controller for the scene.
+/// `expert` (the built-in controller for the scene) or the path of a policy file.
 pub fn resolve(spec: &str, scene: &SceneConfig) -> anyhow::Result<Box<dyn Policy>> {
-    match spec {
-        "expert" => Ok(Box::new(Expert::new(scene, ExpertConfig::default()))),
-        other => bail!("unknown policy '{other}': this build knows 'expert'"),
+    if spec == "expert" {
+        return Ok(Box::new(Expert::new(scene, ExpertConfig::default())));
     }
+    let path = Path::new(spec);
+    if !path.exists() {
+        anyhow::bail!("unknown policy '{spec}': give 'expert' or the path of a policy file");
+    }
+    let snapshot = PolicySnapshot::load(path)?;
+    let name = path.file_name().map_or_else(|| spec.to_owned(), |n| n.to_string_lossy().into_owned());
+    let policy = SnapshotPolicy::new(name, snapshot, AUV_OBS_DIM, AUV_ACT_DIM)
+        .map_err(|e| anyhow::anyhow!("policy file {}: {e}", path.display()))?;
+    Ok(Box::new(policy))
 }

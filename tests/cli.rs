@@ -160,3 +160,35 @@ fn scene_prints_a_resolved_config_that_loads_back() {
     let back = mag_actor::scene::Scene::load(path.to_str().unwrap()).unwrap();
     assert_eq!(back, mag_actor::scene::Scene::load("scene2").unwrap());
 }
+
+#[test]
+fn eval_takes_a_policy_file_and_refuses_one_of_another_shape() {
+    use mag_protocol::floats::Floats;
+    use mag_protocol::snapshot::{Activation, PolicySnapshot};
+    let dir = scratch("policy");
+    let make = |obs_dim: u32| {
+        let mut s = PolicySnapshot {
+            version: 1,
+            obs_dim,
+            act_dim: 2,
+            hidden: vec![8],
+            activation: Activation::Tanh,
+            obs_mean: Floats(vec![0.0; obs_dim as usize]),
+            obs_std: Floats(vec![1.0; obs_dim as usize]),
+            obs_clip: 5.0,
+            weights: Floats::default(),
+            log_std: Floats(vec![0.0; 2]),
+        };
+        s.weights = Floats((0..s.parameter_count()).map(|i| ((i as f32) * 0.7).sin() * 0.2).collect());
+        s
+    };
+    let good = dir.join("good.mag");
+    make(mag_protocol::spaces::AUV_OBS_DIM as u32).save(&good).unwrap();
+    let o = mag(&["eval", "--policy", good.to_str().unwrap(), "--episodes", "1", "--steps", "100"]);
+    assert!(o.status.success() && text(&o).contains("policy good.mag"), "{}", text(&o));
+    let bad = dir.join("bad.mag");
+    make(5).save(&bad).unwrap();
+    let o = mag(&["eval", "--policy", bad.to_str().unwrap(), "--episodes", "1", "--steps", "10"]);
+    let t = text(&o);
+    assert!(!o.status.success() && t.contains("bad.mag") && t.contains("5 observations"), "{t}");
+}

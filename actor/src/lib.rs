@@ -17,5 +17,6 @@ pub mod policy;
 pub mod rollout;
 pub mod scene;
 pub mod sensor;
+pub mod snapshot_policy;
 pub mod target;
 pub mod vehicle;

@@ -14,3 +14,4 @@ pub mod keys;
 pub mod message;
 pub mod snapshot;
 pub mod spaces;
+pub mod transport;

@@ -98,8 +98,8 @@ pub struct Scratch {
     b: Vec<f32>,
 }
 
-/// How many observations the batched pass computes together (weights are read once per block).
-const BLOCK: usize = 4;
+/// How many observations the batched pass computes together.
+pub const BATCH: usize = 16;
 
 impl PolicySnapshot {
     /// Layer shapes (inputs, outputs), input layer first, mean head last.
@@ -167,15 +167,17 @@ impl PolicySnapshot {
         let Scratch { a, b } = scratch;
         self.normalise_into(obs, a);
         let mut offset = 0;
-        let layers = self.layers();
-        for (l, &(inputs, outputs)) in layers.iter().enumerate() {
+        let n_layers = self.hidden.len() + 1;
+        for l in 0..n_layers {
+            let inputs = if l == 0 { self.obs_dim as usize } else { self.hidden[l - 1] as usize };
+            let outputs = if l + 1 == n_layers { self.act_dim as usize } else { self.hidden[l] as usize };
             let w = &self.weights[offset..offset + inputs * outputs];
             let bias = &self.weights[offset + inputs * outputs..offset + inputs * outputs + outputs];
             offset += inputs * outputs + outputs;
             b.clear();
             b.extend_from_slice(bias);
             kernels::affine(&a[..inputs], w, b);
-            if l + 1 < layers.len() {
+            if l + 1 < n_layers {
                 kernels::activate(self.activation, b);
             }
             std::mem::swap(a, b);
@@ -184,45 +186,46 @@ impl PolicySnapshot {
     }
 
     /// Mean actions for `n = obs.len() / obs_dim` observations, written into `out`
-    /// (`n * act_dim` floats).
+    /// (`n * act_dim` floats). Observations are taken [`BATCH`] at a time with activations laid
+    /// out feature-major, so each weight is read once per batch and the arithmetic runs across
+    /// observations in vector registers.
     pub fn mean_actions(&self, obs: &[f32], out: &mut [f32], scratch: &mut Scratch) {
         let (od, ad) = (self.obs_dim as usize, self.act_dim as usize);
         assert_eq!(obs.len() % od, 0, "observation batch size");
         let n = obs.len() / od;
         assert_eq!(out.len(), n * ad, "action batch size");
-        let layers = self.layers();
-        let widest = layers.iter().map(|l| l.0.max(l.1)).max().unwrap_or(od);
+        let n_layers = self.hidden.len() + 1;
         let Scratch { a, b } = scratch;
-        for start in (0..n).step_by(BLOCK) {
-            let rows = BLOCK.min(n - start);
+        let c = self.obs_clip;
+        for start in (0..n).step_by(BATCH) {
+            let rows = BATCH.min(n - start);
             a.clear();
-            a.resize(BLOCK * widest, 0.0);
-            let mut norm = Vec::new();
+            a.resize(od * BATCH, 0.0);
             for r in 0..rows {
                 let o = &obs[(start + r) * od..(start + r + 1) * od];
-                self.normalise_into(o, &mut norm);
-                a[r * widest..r * widest + od].copy_from_slice(&norm);
+                for (f, v) in o.iter().enumerate() {
+                    a[f * BATCH + r] = ((v - self.obs_mean[f]) / self.obs_std[f]).clamp(-c, c);
+                }
             }
             let mut offset = 0;
-            for (l, &(inputs, outputs)) in layers.iter().enumerate() {
+            for l in 0..n_layers {
+                let inputs = if l == 0 { od } else { self.hidden[l - 1] as usize };
+                let outputs = if l + 1 == n_layers { ad } else { self.hidden[l] as usize };
                 let w = &self.weights[offset..offset + inputs * outputs];
                 let bias = &self.weights[offset + inputs * outputs..offset + inputs * outputs + outputs];
                 offset += inputs * outputs + outputs;
                 b.clear();
-                b.resize(BLOCK * widest, 0.0);
-                for r in 0..BLOCK {
-                    b[r * widest..r * widest + outputs].copy_from_slice(bias);
-                }
-                kernels::affine_block(a, w, b, widest, inputs, outputs);
-                if l + 1 < layers.len() {
-                    for r in 0..rows {
-                        kernels::activate(self.activation, &mut b[r * widest..r * widest + outputs]);
-                    }
+                b.extend(bias.iter().flat_map(|&v| std::iter::repeat_n(v, BATCH)));
+                kernels::affine_batch(a, w, b, inputs, outputs);
+                if l + 1 < n_layers {
+                    kernels::activate(self.activation, b);
                 }
                 std::mem::swap(a, b);
             }
             for r in 0..rows {
-                out[(start + r) * ad..(start + r + 1) * ad].copy_from_slice(&a[r * widest..r * widest + ad]);
+                for j in 0..ad {
+                    out[(start + r) * ad + j] = a[j * BATCH + r];
+                }
             }
         }
     }
@@ -298,41 +301,79 @@ impl PolicySnapshot {
 mod kernels {
     use super::Activation;
 
-    /// y += x W, W `[x.len()][y.len()]` row-major: one scaled row added per input, which
-    /// vectorises over the outputs.
+    /// x * y + acc: one fused instruction where the processor has FMA (the compiler does not
+    /// fuse on its own), a multiply and an add elsewhere (a software fused multiply-add would be
+    /// far slower).
     #[inline(always)]
-    fn affine_generic(x: &[f32], w: &[f32], y: &mut [f32]) {
+    fn madd<const FMA: bool>(x: f32, y: f32, acc: f32) -> f32 {
+        if FMA { x.mul_add(y, acc) } else { acc + x * y }
+    }
+
+    /// Outputs accumulated in registers at once by the single-observation kernel.
+    const LANES: usize = 64;
+
+    /// y += x W, W `[x.len()][y.len()]` row-major. Outputs are taken `LANES` at a time and
+    /// accumulated in a fixed-size array over all inputs, which the compiler keeps in vector
+    /// registers; the remainder is done the plain way.
+    #[inline(always)]
+    fn affine_generic<const FMA: bool>(x: &[f32], w: &[f32], y: &mut [f32]) {
         let n = y.len();
-        for (xi, row) in x.iter().zip(w.chunks_exact(n)) {
-            for (yj, wj) in y.iter_mut().zip(row) {
-                *yj += xi * wj;
+        let full = n - n % LANES;
+        for j0 in (0..full).step_by(LANES) {
+            let mut acc = [0.0f32; LANES];
+            acc.copy_from_slice(&y[j0..j0 + LANES]);
+            for (i, xi) in x.iter().enumerate() {
+                let row = &w[i * n + j0..i * n + j0 + LANES];
+                for k in 0..LANES {
+                    acc[k] = madd::<FMA>(*xi, row[k], acc[k]);
+                }
+            }
+            y[j0..j0 + LANES].copy_from_slice(&acc);
+        }
+        if full < n {
+            for (i, xi) in x.iter().enumerate() {
+                for (yj, wj) in y[full..].iter_mut().zip(&w[i * n + full..(i + 1) * n]) {
+                    *yj += xi * wj;
+                }
             }
         }
     }
 
-    /// The same for `BLOCK` rows of `a` (stride `stride`), reading each weight row once.
+    /// The batched layer, activations feature-major: `y[j][r] += sum_i w[i][j] x[i][r]` for the
+    /// `BATCH` observations r, four outputs at a time accumulated in four local arrays (which the
+    /// compiler keeps in vector registers across the loop over inputs).
     #[inline(always)]
-    fn affine_block_generic(
-        a: &[f32],
+    fn affine_batch_generic<const FMA: bool>(
+        x: &[f32],
         w: &[f32],
-        b: &mut [f32],
-        stride: usize,
+        y: &mut [f32],
         inputs: usize,
         outputs: usize,
     ) {
-        let (b0, rest) = b.split_at_mut(stride);
-        let (b1, rest) = rest.split_at_mut(stride);
-        let (b2, b3) = rest.split_at_mut(stride);
-        let (y0, y1, y2, y3) =
-            (&mut b0[..outputs], &mut b1[..outputs], &mut b2[..outputs], &mut b3[..outputs]);
-        for (i, row) in w.chunks_exact(outputs).take(inputs).enumerate() {
-            let (x0, x1, x2, x3) = (a[i], a[stride + i], a[2 * stride + i], a[3 * stride + i]);
-            let ys = y0.iter_mut().zip(y1.iter_mut()).zip(y2.iter_mut()).zip(y3.iter_mut());
-            for ((((v0, v1), v2), v3), wj) in ys.zip(row) {
-                *v0 += x0 * wj;
-                *v1 += x1 * wj;
-                *v2 += x2 * wj;
-                *v3 += x3 * wj;
+        use super::BATCH;
+        let x = &x[..inputs * BATCH];
+        for j0 in (0..outputs).step_by(4) {
+            let width = 4.min(outputs - j0);
+            let load = |jj: usize, y: &[f32]| -> [f32; BATCH] {
+                let mut a = [0.0f32; BATCH];
+                if jj < width {
+                    a.copy_from_slice(&y[(j0 + jj) * BATCH..(j0 + jj + 1) * BATCH]);
+                }
+                a
+            };
+            let (mut a0, mut a1, mut a2, mut a3) = (load(0, y), load(1, y), load(2, y), load(3, y));
+            for (xi, row) in x.chunks_exact(BATCH).zip(w.chunks_exact(outputs)) {
+                let wv = |jj: usize| if jj < width { row[j0 + jj] } else { 0.0 };
+                let (w0, w1, w2, w3) = (wv(0), wv(1), wv(2), wv(3));
+                for r in 0..BATCH {
+                    a0[r] = madd::<FMA>(w0, xi[r], a0[r]);
+                    a1[r] = madd::<FMA>(w1, xi[r], a1[r]);
+                    a2[r] = madd::<FMA>(w2, xi[r], a2[r]);
+                    a3[r] = madd::<FMA>(w3, xi[r], a3[r]);
+                }
+            }
+            for (jj, acc) in [a0, a1, a2, a3].iter().enumerate().take(width) {
+                y[(j0 + jj) * BATCH..(j0 + jj + 1) * BATCH].copy_from_slice(acc);
             }
         }
     }
@@ -353,7 +394,10 @@ mod kernels {
                 + f * (0.5
                     + f * (1.0 / 6.0
                         + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0 + f / 5040.0))))));
-        p * f32::from_bits((((k as i32) + 127) as u32) << 23)
+        // 2^k from the bits of k + 127 + 2^23, whose low mantissa bits are k + 127: no float to
+        // integer conversion, which would not vectorise.
+        let biased = (k + (127.0 + 8_388_608.0)).to_bits() & 0x007f_ffff;
+        p * f32::from_bits(biased << 23)
     }
 
     #[inline(always)]
@@ -374,19 +418,12 @@ mod kernels {
 
         #[target_feature(enable = "avx2,fma")]
         pub fn affine(x: &[f32], w: &[f32], y: &mut [f32]) {
-            super::affine_generic(x, w, y)
+            super::affine_generic::<true>(x, w, y)
         }
 
         #[target_feature(enable = "avx2,fma")]
-        pub fn affine_block(
-            a: &[f32],
-            w: &[f32],
-            b: &mut [f32],
-            stride: usize,
-            inputs: usize,
-            outputs: usize,
-        ) {
-            super::affine_block_generic(a, w, b, stride, inputs, outputs)
+        pub fn affine_batch(x: &[f32], w: &[f32], y: &mut [f32], inputs: usize, outputs: usize) {
+            super::affine_batch_generic::<true>(x, w, y, inputs, outputs)
         }
 
         #[target_feature(enable = "avx2,fma")]
@@ -406,16 +443,16 @@ mod kernels {
             // SAFETY: the processor was just checked to have AVX2 and FMA.
             return unsafe { avx2::affine(x, w, y) };
         }
-        affine_generic(x, w, y)
+        affine_generic::<false>(x, w, y)
     }
 
-    pub fn affine_block(a: &[f32], w: &[f32], b: &mut [f32], stride: usize, inputs: usize, outputs: usize) {
+    pub fn affine_batch(x: &[f32], w: &[f32], y: &mut [f32], inputs: usize, outputs: usize) {
         #[cfg(target_arch = "x86_64")]
         if has_avx2() {
             // SAFETY: the processor was just checked to have AVX2 and FMA.
-            return unsafe { avx2::affine_block(a, w, b, stride, inputs, outputs) };
+            return unsafe { avx2::affine_batch(x, w, y, inputs, outputs) };
         }
-        affine_block_generic(a, w, b, stride, inputs, outputs)
+        affine_batch_generic::<false>(x, w, y, inputs, outputs)
     }
 
     pub fn activate(act: Activation, y: &mut [f32]) {

@@ -1,0 +1,55 @@
+//! A trained policy snapshot acting through the protocol's pure-Rust forward pass: the
+//! controller a vehicle would run.
+
+use mag_protocol::snapshot::{PolicySnapshot, Scratch};
+
+use crate::policy::Policy;
+
+/// Acts with the snapshot's mean action (deterministic, as in the tracking tests).
+#[derive(Debug, Clone)]
+pub struct SnapshotPolicy {
+    name: String,
+    snapshot: PolicySnapshot,
+    scratch: Scratch,
+}
+
+/// A snapshot that does not fit the environment it is asked to act in.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "the policy takes {found_obs} observations and gives {found_act} actions; the environment has {obs} and {act}"
+)]
+pub struct ShapeMismatch {
+    pub found_obs: u32,
+    pub found_act: u32,
+    pub obs: usize,
+    pub act: usize,
+}
+
+impl SnapshotPolicy {
+    pub fn new(
+        name: String,
+        snapshot: PolicySnapshot,
+        obs_dim: usize,
+        act_dim: usize,
+    ) -> Result<Self, ShapeMismatch> {
+        if snapshot.obs_dim as usize != obs_dim || snapshot.act_dim as usize != act_dim {
+            return Err(ShapeMismatch {
+                found_obs: snapshot.obs_dim,
+                found_act: snapshot.act_dim,
+                obs: obs_dim,
+                act: act_dim,
+            });
+        }
+        Ok(Self { name, snapshot, scratch: Scratch::default() })
+    }
+}
+
+impl Policy for SnapshotPolicy {
+    fn name(&self) -> String {
+        self.name.clone()
+    }
+
+    fn act(&mut self, obs: &[f32], action: &mut [f32]) {
+        self.snapshot.mean_action(obs, action, &mut self.scratch);
+    }
+}

@@ -1,0 +1,350 @@
+//! The Zenoh transport: opening a session from config, typed publishers and subscribers with
+//! explicitly bounded queues, queries, liveliness, and a close bounded by a timeout.
+//!
+//! Data is published with `CongestionControl::Block`: Zenoh's default, Drop, loses messages
+//! silently under load. Block can stall a slow link, so applications bound what is in flight
+//! themselves (credits, windows). Subscriber queues are FIFOs of a size the caller chooses;
+//! when one is full, Zenoh's receive path waits, which is the back-pressure.
+//!
+//! Error policy: every failure is a [`TransportError`] naming the operation and the key; a
+//! message that arrives but does not decode is not an error of the transport: it is handed to
+//! the receiver as a [`CodecError`] to drop and count.
+
+use std::marker::PhantomData;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use zenoh::Session;
+use zenoh::handlers::{FifoChannel, FifoChannelHandler};
+use zenoh::liveliness::LivelinessToken;
+use zenoh::qos::CongestionControl;
+use zenoh::query::{Query, Queryable};
+use zenoh::sample::{Sample, SampleKind};
+
+use crate::codec::{self, CodecError, Message};
+
+/// How this process joins the Zenoh network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Talks to peers directly (and through routers if connected to one).
+    Peer,
+    /// Talks only through the routers it connects to.
+    Client,
+    /// Routes for others: `mag router`.
+    Router,
+}
+
+impl Mode {
+    fn as_str(self) -> &'static str {
+        match self {
+            Mode::Peer => "peer",
+            Mode::Client => "client",
+            Mode::Router => "router",
+        }
+    }
+}
+
+/// Session settings; the defaults keep a process on loopback with no multicast.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TransportConfig {
+    /// Default peer.
+    pub mode: Mode,
+    /// Endpoints to listen on, such as `tcp/127.0.0.1:7447`. Default none (a peer then listens
+    /// on a free loopback port).
+    pub listen: Vec<String>,
+    /// Endpoints to connect to. Default none.
+    pub connect: Vec<String>,
+    /// Multicast scouting (off by default: docker networks do not pass multicast, and explicit
+    /// endpoints make runs reproducible).
+    pub multicast_scouting: bool,
+    /// A Zenoh JSON5 config file applied first; the fields above then override it.
+    pub config_file: Option<PathBuf>,
+}
+
+impl Default for TransportConfig {
+    fn default() -> Self {
+        Self {
+            mode: Mode::Peer,
+            listen: Vec::new(),
+            connect: Vec::new(),
+            multicast_scouting: false,
+            config_file: None,
+        }
+    }
+}
+
+/// Why a transport operation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TransportError {
+    #[error("zenoh config: {0}")]
+    Config(String),
+    #[error("opening the zenoh session: {0}")]
+    Open(String),
+    #[error("declaring {what} on '{key}': {message}")]
+    Declare { what: &'static str, key: String, message: String },
+    #[error("sending on '{key}': {message}")]
+    Send { key: String, message: String },
+    #[error("encoding a message for '{key}': {source}")]
+    Encode { key: String, source: CodecError },
+    #[error("'{key}' is closed")]
+    Closed { key: String },
+    #[error("closing the zenoh session did not finish within {0:?}")]
+    CloseTimeout(Duration),
+    #[error("closing the zenoh session: {0}")]
+    Close(String),
+}
+
+/// Builds the Zenoh config of a [`TransportConfig`].
+pub fn zenoh_config(cfg: &TransportConfig) -> Result<zenoh::Config, TransportError> {
+    let err = |e: zenoh::Error| TransportError::Config(e.to_string());
+    let mut c = match &cfg.config_file {
+        Some(path) => zenoh::Config::from_file(path)
+            .map_err(|e| TransportError::Config(format!("{}: {e}", path.display())))?,
+        None => zenoh::Config::default(),
+    };
+    let json = |v: &[String]| serde_json_list(v);
+    c.insert_json5("mode", &format!("\"{}\"", cfg.mode.as_str())).map_err(err)?;
+    c.insert_json5("scouting/multicast/enabled", if cfg.multicast_scouting { "true" } else { "false" })
+        .map_err(err)?;
+    let listen = if cfg.listen.is_empty() && cfg.mode == Mode::Peer && cfg.config_file.is_none() {
+        vec!["tcp/127.0.0.1:0".to_owned()]
+    } else {
+        cfg.listen.clone()
+    };
+    if !listen.is_empty() {
+        c.insert_json5("listen/endpoints", &json(&listen)).map_err(err)?;
+    }
+    if !cfg.connect.is_empty() {
+        c.insert_json5("connect/endpoints", &json(&cfg.connect)).map_err(err)?;
+    }
+    if cfg.mode == Mode::Client {
+        // A client whose router is not up yet keeps trying instead of exiting (compose starts
+        // services in any order).
+        c.insert_json5("connect/timeout_ms", "-1").map_err(err)?;
+    }
+    Ok(c)
+}
+
+fn serde_json_list(v: &[String]) -> String {
+    let quoted: Vec<String> =
+        v.iter().map(|s| format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))).collect();
+    format!("[{}]", quoted.join(","))
+}
+
+/// Opens a session.
+pub async fn open(cfg: &TransportConfig) -> Result<Session, TransportError> {
+    zenoh::open(zenoh_config(cfg)?).await.map_err(|e| TransportError::Open(e.to_string()))
+}
+
+/// Closes a session, giving up after `timeout` (Zenoh's close can hang).
+pub async fn close(session: Session, timeout: Duration) -> Result<(), TransportError> {
+    match tokio::time::timeout(timeout, session.close()).await {
+        Ok(Ok(())) => Ok(()),
+        Ok(Err(e)) => Err(TransportError::Close(e.to_string())),
+        Err(_) => Err(TransportError::CloseTimeout(timeout)),
+    }
+}
+
+/// Publishes messages of one type on one key, with Block congestion control.
+pub struct Publisher<M> {
+    inner: zenoh::pubsub::Publisher<'static>,
+    key: String,
+    _message: PhantomData<fn(&M)>,
+}
+
+impl<M: Message> Publisher<M> {
+    pub async fn declare(session: &Session, key: String) -> Result<Self, TransportError> {
+        let inner = session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Block)
+            .await
+            .map_err(|e| TransportError::Declare {
+                what: "publisher",
+                key: key.clone(),
+                message: e.to_string(),
+            })?;
+        Ok(Self { inner, key, _message: PhantomData })
+    }
+
+    pub fn key(&self) -> &str {
+        &self.key
+    }
+
+    /// Encodes and sends; returns the number of bytes sent.
+    pub async fn put(&self, msg: &M) -> Result<usize, TransportError> {
+        let bytes =
+            codec::encode(msg).map_err(|source| TransportError::Encode { key: self.key.clone(), source })?;
+        self.put_bytes(bytes).await
+    }
+
+    /// Sends already-encoded bytes (or anything else: tests use it to send garbage).
+    pub async fn put_bytes(&self, bytes: Vec<u8>) -> Result<usize, TransportError> {
+        let n = bytes.len();
+        self.inner
+            .put(bytes)
+            .await
+            .map_err(|e| TransportError::Send { key: self.key.clone(), message: e.to_string() })?;
+        Ok(n)
+    }
+}
+
+/// A message as received: where it came from and whether it decoded.
+#[derive(Debug)]
+pub struct Received<M> {
+    pub key: String,
+    pub bytes: usize,
+    pub message: Result<M, CodecError>,
+}
+
+/// Receives messages of one type from a key expression through a FIFO of fixed capacity.
+pub struct Subscriber<M> {
+    inner: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
+    key: String,
+    limit: usize,
+    _message: PhantomData<fn() -> M>,
+}
+
+impl<M: Message> Subscriber<M> {
+    /// `capacity` messages wait at most; `limit` bounds one message's body (bytes).
+    pub async fn declare(
+        session: &Session,
+        key: String,
+        capacity: usize,
+        limit: usize,
+    ) -> Result<Self, TransportError> {
+        let inner =
+            session.declare_subscriber(key.clone()).with(FifoChannel::new(capacity.max(1))).await.map_err(
+                |e| TransportError::Declare { what: "subscriber", key: key.clone(), message: e.to_string() },
+            )?;
+        Ok(Self { inner, key, limit, _message: PhantomData })
+    }
+
+    /// The next message; an error only when the subscription is closed.
+    pub async fn recv(&self) -> Result<Received<M>, TransportError> {
+        let sample =
+            self.inner.recv_async().await.map_err(|_| TransportError::Closed { key: self.key.clone() })?;
+        Ok(self.decode(&sample))
+    }
+
+    /// The next message if one is waiting.
+    pub fn try_recv(&self) -> Option<Received<M>> {
+        self.inner.try_recv().ok().flatten().map(|s| self.decode(&s))
+    }
+
+    fn decode(&self, sample: &Sample) -> Received<M> {
+        let bytes = sample.payload().to_bytes();
+        Received {
+            key: sample.key_expr().as_str().to_owned(),
+            bytes: bytes.len(),
+            message: codec::decode_with_limit(&bytes, self.limit),
+        }
+    }
+}
+
+/// Answers queries on a key, one at a time, from a FIFO of fixed capacity.
+pub struct Server {
+    inner: Queryable<FifoChannelHandler<Query>>,
+    key: String,
+}
+
+impl Server {
+    pub async fn declare(session: &Session, key: String, capacity: usize) -> Result<Self, TransportError> {
+        let inner =
+            session.declare_queryable(key.clone()).with(FifoChannel::new(capacity.max(1))).await.map_err(
+                |e| TransportError::Declare { what: "queryable", key: key.clone(), message: e.to_string() },
+            )?;
+        Ok(Self { inner, key })
+    }
+
+    /// The next query.
+    pub async fn next(&self) -> Result<Query, TransportError> {
+        self.inner.recv_async().await.map_err(|_| TransportError::Closed { key: self.key.clone() })
+    }
+}
+
+/// A query's payload decoded as `M` (no payload is a truncation).
+pub fn query_payload<M: Message>(query: &Query, limit: usize) -> Result<M, CodecError> {
+    match query.payload() {
+        Some(p) => codec::decode_with_limit(&p.to_bytes(), limit),
+        None => Err(CodecError::Truncated { needed: codec::HEADER_LEN, found: 0 }),
+    }
+}
+
+/// Replies to a query with a message; the query completes when it is dropped.
+pub async fn reply<M: Message>(query: Query, msg: &M) -> Result<(), TransportError> {
+    let key = query.key_expr().as_str().to_owned();
+    let bytes = codec::encode(msg).map_err(|source| TransportError::Encode { key: key.clone(), source })?;
+    query.reply(key.clone(), bytes).await.map_err(|e| TransportError::Send { key, message: e.to_string() })
+}
+
+/// Sends a query (with an optional message as payload) and returns the first reply that
+/// decodes as `R`, or `None` when none came within `timeout`.
+pub async fn query<Q: Message, R: Message>(
+    session: &Session,
+    key: &str,
+    payload: Option<&Q>,
+    timeout: Duration,
+    limit: usize,
+) -> Result<Option<Result<R, CodecError>>, TransportError> {
+    let mut get = session.get(key).timeout(timeout);
+    if let Some(msg) = payload {
+        let bytes =
+            codec::encode(msg).map_err(|source| TransportError::Encode { key: key.to_owned(), source })?;
+        get = get.payload(bytes);
+    }
+    let replies =
+        get.await.map_err(|e| TransportError::Send { key: key.to_owned(), message: e.to_string() })?;
+    while let Ok(reply) = replies.recv_async().await {
+        if let Ok(sample) = reply.result() {
+            return Ok(Some(codec::decode_with_limit(&sample.payload().to_bytes(), limit)));
+        }
+    }
+    Ok(None)
+}
+
+/// Declares this process's liveliness token; dropping it (or the process dying) removes it.
+pub async fn declare_token(session: &Session, key: String) -> Result<LivelinessToken, TransportError> {
+    session.liveliness().declare_token(key.clone()).await.map_err(|e| TransportError::Declare {
+        what: "liveliness token",
+        key,
+        message: e.to_string(),
+    })
+}
+
+/// A member joined or left.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MemberEvent {
+    pub key: String,
+    pub joined: bool,
+}
+
+/// Watches liveliness tokens under a key expression, including those already present.
+pub struct Members {
+    inner: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
+    key: String,
+}
+
+impl Members {
+    pub async fn watch(session: &Session, key: String, capacity: usize) -> Result<Self, TransportError> {
+        let inner = session
+            .liveliness()
+            .declare_subscriber(key.clone())
+            .history(true)
+            .with(FifoChannel::new(capacity.max(1)))
+            .await
+            .map_err(|e| TransportError::Declare {
+                what: "liveliness subscriber",
+                key: key.clone(),
+                message: e.to_string(),
+            })?;
+        Ok(Self { inner, key })
+    }
+
+    pub async fn next(&self) -> Result<MemberEvent, TransportError> {
+        let s =
+            self.inner.recv_async().await.map_err(|_| TransportError::Closed { key: self.key.clone() })?;
+        Ok(MemberEvent { key: s.key_expr().as_str().to_owned(), joined: s.kind() == SampleKind::Put })
+    }
+}

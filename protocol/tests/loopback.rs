@@ -1,0 +1,142 @@
+//! Two Zenoh sessions on loopback: publish and subscribe, query the latest policy, and watch a
+//! liveliness token appear and disappear.
+
+use std::time::Duration;
+
+use mag_protocol::codec::{CodecError, DEFAULT_LIMIT};
+use mag_protocol::floats::Floats;
+use mag_protocol::keys::{Role, RunKeys};
+use mag_protocol::message::{PolicyUpdate, TrajectoryChunk};
+use mag_protocol::snapshot::{Activation, PolicySnapshot};
+use mag_protocol::transport::{self, Members, Publisher, Server, Subscriber, TransportConfig};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn chunk(seq: u64) -> TrajectoryChunk {
+    TrajectoryChunk {
+        run: "loop".into(),
+        actor: 1,
+        incarnation: 42,
+        env: 0,
+        seq,
+        policy_version: 3,
+        obs_dim: 2,
+        act_dim: 1,
+        obs: Floats(vec![seq as f32; 4]),
+        actions: Floats(vec![0.5; 2]),
+        log_probs: Floats(vec![-1.0; 2]),
+        rewards: Floats(vec![-0.001; 2]),
+        flags: vec![0, 0],
+        truncated_obs: Floats(vec![]),
+        next_obs: Floats(vec![0.0; 2]),
+    }
+}
+
+fn snapshot() -> PolicySnapshot {
+    let mut s = PolicySnapshot {
+        version: 7,
+        obs_dim: 2,
+        act_dim: 1,
+        hidden: vec![3],
+        activation: Activation::Tanh,
+        obs_mean: Floats(vec![0.0; 2]),
+        obs_std: Floats(vec![1.0; 2]),
+        obs_clip: 5.0,
+        weights: Floats(vec![]),
+        log_std: Floats(vec![0.0]),
+    };
+    s.weights = Floats(vec![0.1; s.parameter_count()]);
+    s
+}
+
+async fn eventually<T>(what: &str, f: impl std::future::Future<Output = T>) -> T {
+    tokio::time::timeout(Duration::from_secs(10), f)
+        .await
+        .unwrap_or_else(|_| panic!("timed out waiting for {what}"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn two_sessions_exchange_chunks_policies_and_liveliness() {
+    let port = free_port();
+    let a = transport::open(&TransportConfig {
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let b = transport::open(&TransportConfig {
+        connect: vec![format!("tcp/127.0.0.1:{port}")],
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let keys = RunKeys::new("loop").unwrap();
+
+    // Publish and subscribe, in order, none lost; garbage arrives as a decode error.
+    let sub: Subscriber<TrajectoryChunk> =
+        Subscriber::declare(&b, keys.trajectories(), 64, DEFAULT_LIMIT).await.unwrap();
+    let publ: Publisher<TrajectoryChunk> = Publisher::declare(&a, keys.trajectory(1)).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    for seq in 0..20 {
+        publ.put(&chunk(seq)).await.unwrap();
+    }
+    publ.put_bytes(b"not a message".to_vec()).await.unwrap();
+    for seq in 0..20 {
+        let got = eventually("a chunk", sub.recv()).await.unwrap();
+        assert_eq!(got.key, "mag/loop/traj/1");
+        assert_eq!(got.message.unwrap(), chunk(seq));
+    }
+    let garbage = eventually("the garbage", sub.recv()).await.unwrap();
+    assert_eq!(garbage.message.unwrap_err(), CodecError::BadMagic);
+
+    // Query the latest policy from a queryable on the other session.
+    let server = Server::declare(&a, keys.policy_latest(), 8).await.unwrap();
+    let serving = tokio::spawn(async move {
+        let q = server.next().await.unwrap();
+        transport::reply(q, &PolicyUpdate { run: "loop".into(), snapshot: snapshot() }).await.unwrap();
+    });
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let got = transport::query::<PolicyUpdate, PolicyUpdate>(
+        &b,
+        &keys.policy_latest(),
+        None,
+        Duration::from_secs(5),
+        DEFAULT_LIMIT,
+    )
+    .await
+    .unwrap()
+    .expect("a reply")
+    .unwrap();
+    assert_eq!(got.snapshot, snapshot());
+    serving.await.unwrap();
+
+    // A liveliness token appears and disappears.
+    let members = Members::watch(&b, keys.members(), 16).await.unwrap();
+    let token = transport::declare_token(&a, keys.member(Role::Learner, 0, 99)).await.unwrap();
+    let joined = eventually("the join", members.next()).await.unwrap();
+    assert!(joined.joined);
+    assert_eq!(keys.parse_member(&joined.key), Some((Role::Learner, 0, 99)));
+    drop(token);
+    let left = eventually("the leave", members.next()).await.unwrap();
+    assert!(!left.joined && left.key == joined.key);
+
+    transport::close(a, Duration::from_secs(5)).await.unwrap();
+    transport::close(b, Duration::from_secs(5)).await.unwrap();
+}
+
+#[test]
+fn transport_configs_become_zenoh_configs_and_bad_files_are_named() {
+    let c = TransportConfig { connect: vec!["tcp/127.0.0.1:7447".into()], ..Default::default() };
+    transport::zenoh_config(&c).unwrap();
+    let err = transport::zenoh_config(&TransportConfig {
+        config_file: Some("/nonexistent/z.json5".into()),
+        ..Default::default()
+    })
+    .unwrap_err()
+    .to_string();
+    assert!(err.contains("/nonexistent/z.json5"), "{err}");
+    let bad = TransportConfig { connect: vec!["nonsense".into()], ..Default::default() };
+    assert!(transport::zenoh_config(&bad).is_err());
+}

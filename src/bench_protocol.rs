@@ -1,0 +1,217 @@
+//! `mag bench protocol`: the forward pass, the codec and the Zenoh transport on loopback.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use mag_protocol::codec::{self, DEFAULT_LIMIT};
+use mag_protocol::floats::Floats;
+use mag_protocol::keys::RunKeys;
+use mag_protocol::message::{PolicyUpdate, TrajectoryChunk};
+use mag_protocol::snapshot::{Activation, PolicySnapshot, Scratch};
+use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+use mag_protocol::transport::{self, Publisher, Subscriber, TransportConfig};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * p).round() as usize]
+}
+
+/// A 2 x 128 tanh policy for the AUV task with random weights.
+pub fn policy_2x128(version: u64) -> PolicySnapshot {
+    let mut rng = ChaCha8Rng::seed_from_u64(version);
+    let mut s = PolicySnapshot {
+        version,
+        obs_dim: AUV_OBS_DIM as u32,
+        act_dim: AUV_ACT_DIM as u32,
+        hidden: vec![128, 128],
+        activation: Activation::Tanh,
+        obs_mean: Floats(vec![0.0; AUV_OBS_DIM]),
+        obs_std: Floats(vec![1.0; AUV_OBS_DIM]),
+        obs_clip: 5.0,
+        weights: Floats::default(),
+        log_std: Floats(vec![0.0; AUV_ACT_DIM]),
+    };
+    s.weights = Floats((0..s.parameter_count()).map(|_| rng.random_range(-0.1..0.1)).collect());
+    s
+}
+
+fn chunk(steps: usize, seq: u64) -> TrajectoryChunk {
+    let mut rng = ChaCha8Rng::seed_from_u64(seq);
+    let mut floats = |n: usize| Floats((0..n).map(|_| rng.random_range(-1.0..1.0)).collect());
+    TrajectoryChunk {
+        run: "bench".into(),
+        actor: 0,
+        incarnation: 1,
+        env: 0,
+        seq,
+        policy_version: 1,
+        obs_dim: AUV_OBS_DIM as u32,
+        act_dim: AUV_ACT_DIM as u32,
+        obs: floats(steps * AUV_OBS_DIM),
+        actions: floats(steps * AUV_ACT_DIM),
+        log_probs: floats(steps),
+        rewards: floats(steps),
+        flags: vec![0; steps],
+        truncated_obs: Floats::default(),
+        next_obs: floats(AUV_OBS_DIM),
+    }
+}
+
+pub fn run(repeats: usize) -> anyhow::Result<()> {
+    anyhow::ensure!(repeats > 0, "--repeats must be at least 1");
+    let policy = policy_2x128(1);
+    let obs: Vec<f32> = (0..4096 * AUV_OBS_DIM).map(|i| ((i as f32) * 0.37).sin()).collect();
+    let mut scratch = Scratch::default();
+    let mut out = vec![0.0f32; 4096 * AUV_ACT_DIM];
+
+    let calls = 100_000;
+    let single: Vec<f64> = (0..repeats)
+        .map(|_| {
+            let t0 = Instant::now();
+            for i in 0..calls {
+                let o = &obs[(i % 4096) * AUV_OBS_DIM..(i % 4096 + 1) * AUV_OBS_DIM];
+                policy.mean_action(o, &mut out[..AUV_ACT_DIM], &mut scratch);
+            }
+            t0.elapsed().as_secs_f64() * 1e6 / calls as f64
+        })
+        .collect();
+    let batched: Vec<f64> = (0..repeats)
+        .map(|_| {
+            let t0 = Instant::now();
+            for _ in 0..50 {
+                policy.mean_actions(&obs, &mut out, &mut scratch);
+            }
+            50.0 * 4096.0 / t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    println!("forward pass, 2 x 128 tanh, {AUV_OBS_DIM} -> {AUV_ACT_DIM}, one thread:");
+    println!("  one observation   median {:>10.3} us per call", median(single));
+    println!("  batches of 4096   median {:>10.0} observations/s", median(batched));
+
+    let c = chunk(2048, 0);
+    let size = codec::encode(&c)?.len();
+    let codec_rates: Vec<f64> = (0..repeats)
+        .map(|_| {
+            let n = 200;
+            let t0 = Instant::now();
+            for _ in 0..n {
+                let bytes = codec::encode(&c).expect("encodes");
+                let back: TrajectoryChunk = codec::decode(&bytes).expect("decodes");
+                std::hint::black_box(back);
+            }
+            (n * size) as f64 / t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    println!("codec, 2048-step trajectory chunk ({size} bytes), encode + decode:");
+    println!("  median {:>10.2} GB/s", median(codec_rates) / 1e9);
+
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
+    rt.block_on(loopback(repeats))
+}
+
+async fn loopback(repeats: usize) -> anyhow::Result<()> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let a = transport::open(&TransportConfig {
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        ..Default::default()
+    })
+    .await?;
+    let connect = || TransportConfig { connect: vec![format!("tcp/127.0.0.1:{port}")], ..Default::default() };
+    let b = transport::open(&connect()).await?;
+    let keys = RunKeys::new("bench")?;
+
+    // Throughput: chunks of 256 transitions from one publisher to one subscriber.
+    let steps = 256;
+    let chunks = 2000u64;
+    let sub: Subscriber<TrajectoryChunk> =
+        Subscriber::declare(&b, keys.trajectories(), 256, DEFAULT_LIMIT).await?;
+    let publ: Arc<Publisher<TrajectoryChunk>> = Arc::new(Publisher::declare(&a, keys.trajectory(0)).await?);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let encoded: Arc<Vec<Vec<u8>>> =
+        Arc::new((0..16).map(|i| codec::encode(&chunk(steps, i)).expect("encodes")).collect());
+    let mut rates = Vec::new();
+    for _ in 0..repeats {
+        let t0 = Instant::now();
+        // A blocked put waits on its thread, so the sender runs in its own task.
+        let (publ, encoded) = (Arc::clone(&publ), Arc::clone(&encoded));
+        let sending = tokio::spawn(async move {
+            for i in 0..chunks {
+                publ.put_bytes(encoded[(i % 16) as usize].clone()).await?;
+            }
+            anyhow::Ok(())
+        });
+        let mut got = 0u64;
+        while got < chunks {
+            let r = sub.recv().await?;
+            r.message?;
+            got += 1;
+        }
+        sending.await??;
+        rates.push((chunks * steps as u64) as f64 / t0.elapsed().as_secs_f64());
+    }
+    println!("loopback, one publisher to one subscriber, chunks of {steps} transitions (decoded):");
+    println!("  median {:>10.0} transitions/s", median(rates));
+
+    // Latency: a policy update to 8 subscribers, each in its own session.
+    let mut sessions = Vec::new();
+    let mut subs = Vec::new();
+    for _ in 0..8 {
+        let s = transport::open(&connect()).await?;
+        subs.push(Subscriber::<PolicyUpdate>::declare(&s, keys.policy(), 16, DEFAULT_LIMIT).await?);
+        sessions.push(s);
+    }
+    let policy_pub: Publisher<PolicyUpdate> = Publisher::declare(&a, keys.policy()).await?;
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    let sent: Arc<std::sync::Mutex<Vec<Instant>>> = Arc::default();
+    let updates = 200usize;
+    let mut latencies = Vec::with_capacity(updates * 8);
+    let mut handles = Vec::new();
+    let start = Instant::now();
+    for sub in subs {
+        let sent = Arc::clone(&sent);
+        handles.push(tokio::spawn(async move {
+            let mut lat = Vec::new();
+            for _ in 0..updates {
+                let r = sub.recv().await?;
+                let now = Instant::now();
+                let v = r.message?.snapshot.version as usize;
+                let t = sent.lock().expect("not poisoned")[v];
+                lat.push((now - t).as_secs_f64() * 1e3);
+            }
+            anyhow::Ok(lat)
+        }));
+    }
+    let mut size = 0;
+    for v in 0..updates {
+        let update = PolicyUpdate { run: "bench".into(), snapshot: policy_2x128(v as u64) };
+        let bytes = codec::encode(&update)?;
+        size = bytes.len();
+        sent.lock().expect("not poisoned").push(Instant::now());
+        policy_pub.put_bytes(bytes).await?;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    for h in handles {
+        latencies.extend(h.await??);
+    }
+    let _ = start;
+    println!("policy update ({size} bytes) to 8 subscribers on loopback, {updates} updates:");
+    println!(
+        "  latency p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
+        percentile(&mut latencies, 0.5),
+        percentile(&mut latencies, 0.99),
+        percentile(&mut latencies, 1.0)
+    );
+    for s in sessions {
+        transport::close(s, Duration::from_secs(5)).await?;
+    }
+    transport::close(b, Duration::from_secs(5)).await?;
+    transport::close(a, Duration::from_secs(5)).await?;
+    Ok(())
+}
