@@ -176,7 +176,8 @@ pub fn decode_with_limit<M: Message>(bytes: &[u8], limit: usize) -> Result<M, Co
     }
     let body = &bytes[HEADER_LEN..];
     let computed = crc32fast::hash(body);
-    if computed != h.crc {
+    // Under the fuzzer the checksum is not enforced, so that it reaches the body decoder.
+    if computed != h.crc && !cfg!(fuzzing) {
         return Err(CodecError::Checksum { stored: h.crc, computed });
     }
     // The limit bounds every length bincode reads inside the body by the body's real size.

@@ -254,7 +254,8 @@ impl Demonstrations {
         let body_end = bytes.len() - 4;
         let stored = u32::from_le_bytes(bytes[body_end..].try_into().expect("4 bytes"));
         let computed = crc32fast::hash(&bytes[..body_end]);
-        if stored != computed {
+        // Under the fuzzer the checksum is not enforced, so that it reaches the step decoder.
+        if stored != computed && !cfg!(fuzzing) {
             return Err(DemoProblem::Checksum { stored, computed });
         }
         // The length check above bounds `steps` by the real file size, so these allocations are
