@@ -7,10 +7,16 @@ use mag_protocol::message::{ScoreReply, ScoreRequest};
 fuzz_target!(|data: &[u8]| {
     if let Ok(msg) = codec::decode::<ScoreRequest>(data) {
         let bytes = codec::encode(&msg).expect("encodes");
-        assert_eq!(codec::encode(&codec::decode::<ScoreRequest>(&bytes).expect("decodes")).expect("encodes"), bytes);
+        assert_eq!(
+            codec::encode(&codec::decode::<ScoreRequest>(&bytes).expect("decodes")).expect("encodes"),
+            bytes
+        );
     }
     if let Ok(msg) = codec::decode::<ScoreReply>(data) {
         let bytes = codec::encode(&msg).expect("encodes");
-        assert_eq!(codec::encode(&codec::decode::<ScoreReply>(&bytes).expect("decodes")).expect("encodes"), bytes);
+        assert_eq!(
+            codec::encode(&codec::decode::<ScoreReply>(&bytes).expect("decodes")).expect("encodes"),
+            bytes
+        );
     }
 });
