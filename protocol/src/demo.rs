@@ -17,7 +17,6 @@
 //! magic, version, sizes, exact length, checksum and every value before anything is returned, so a
 //! truncated, corrupted or foreign file is an error that names the file and the problem.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// The format version this build writes and reads.
@@ -299,22 +298,11 @@ impl Demonstrations {
         Ok(demos)
     }
 
-    /// Writes the file crash-safely: a temporary file beside it, synced, then renamed over.
+    /// Writes the file crash-safely (see [`crate::atomic_file`]).
     pub fn write(&self, path: &Path) -> Result<(), DemoError> {
-        let invalid = |problem| DemoError::Invalid { path: path.to_owned(), problem };
-        let io = |source| DemoError::Io { path: path.to_owned(), source };
-        let bytes = self.encode().map_err(invalid)?;
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(io)?;
-        }
-        let mut tmp_name = path.file_name().unwrap_or_default().to_owned();
-        tmp_name.push(".tmp");
-        let tmp = path.with_file_name(tmp_name);
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(&bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
-        drop(f);
-        std::fs::rename(&tmp, path).map_err(io)
+        let bytes = self.encode().map_err(|problem| DemoError::Invalid { path: path.to_owned(), problem })?;
+        crate::atomic_file::write(path, &bytes)
+            .map_err(|source| DemoError::Io { path: path.to_owned(), source })
     }
 
     /// Reads and checks a file.

@@ -6,6 +6,7 @@
 //! process computes identically ([`snapshot`]), and the Zenoh transport ([`transport`]). Nothing
 //! here depends on a simulator or on a tensor library.
 
+pub mod atomic_file;
 pub mod codec;
 pub mod demo;
 pub mod floats;

@@ -6,7 +6,6 @@
 //! Weights are flat f32, layer after layer: the weight matrix `[inputs][outputs]` row-major, then
 //! the bias `[outputs]`. Saved to a file, the snapshot is the trained controller a vehicle runs.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use rand::Rng;
@@ -266,23 +265,13 @@ impl PolicySnapshot {
             .sum()
     }
 
-    /// Writes the snapshot to a file crash-safely (temporary file, sync, rename).
+    /// Writes the snapshot to a file crash-safely (see [`crate::atomic_file`]).
     pub fn save(&self, path: &Path) -> Result<(), SnapshotFileError> {
-        let io = |source| SnapshotFileError::Io { path: path.to_owned(), source };
         self.validate().map_err(|source| SnapshotFileError::Invalid { path: path.to_owned(), source })?;
         let bytes = codec::encode(self)
             .map_err(|source| SnapshotFileError::Codec { path: path.to_owned(), source })?;
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(io)?;
-        }
-        let mut tmp_name = path.file_name().unwrap_or_default().to_owned();
-        tmp_name.push(".tmp");
-        let tmp = path.with_file_name(tmp_name);
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(&bytes).map_err(io)?;
-        f.sync_all().map_err(io)?;
-        drop(f);
-        std::fs::rename(&tmp, path).map_err(io)
+        crate::atomic_file::write(path, &bytes)
+            .map_err(|source| SnapshotFileError::Io { path: path.to_owned(), source })
     }
 
     /// Reads and checks a snapshot file.
