@@ -207,24 +207,21 @@ pub enum Control {
     Stop { reason: String },
 }
 
-impl Message for TrajectoryChunk {
-    const KIND: Kind = Kind::Trajectory;
+/// Ties each message type to its envelope kind.
+macro_rules! kinds {
+    ($($ty:ty => $kind:ident),* $(,)?) => {
+        $(impl Message for $ty {
+            const KIND: Kind = Kind::$kind;
+        })*
+    };
 }
-impl Message for PolicyUpdate {
-    const KIND: Kind = Kind::PolicyUpdate;
-}
-impl Message for ScoreRequest {
-    const KIND: Kind = Kind::ScoreRequest;
-}
-impl Message for ScoreReply {
-    const KIND: Kind = Kind::ScoreReply;
-}
-impl Message for Hello {
-    const KIND: Kind = Kind::Hello;
-}
-impl Message for Rejection {
-    const KIND: Kind = Kind::Rejection;
-}
-impl Message for Control {
-    const KIND: Kind = Kind::Control;
+
+kinds! {
+    TrajectoryChunk => Trajectory,
+    PolicyUpdate => PolicyUpdate,
+    ScoreRequest => ScoreRequest,
+    ScoreReply => ScoreReply,
+    Hello => Hello,
+    Rejection => Rejection,
+    Control => Control,
 }
