@@ -69,21 +69,28 @@ fn print_report(r: &EvalReport) {
         let cap = e.first_capture_step.map_or("-".to_string(), |s| s.to_string());
         println!(
             "{:>4} {:>9.4} {:>9.4} {:>6} {:>8.3} {:>9} {:>9.4}",
-            i, e.mean_distance, e.var_distance, e.collisions, e.within_epsilon, cap, e.training_return
+            i,
+            e.tracking.mean_distance,
+            e.tracking.var_distance,
+            e.tracking.collisions,
+            e.tracking.within_epsilon,
+            cap,
+            e.training_return
         );
     }
     let p = &r.pooled;
+    let t = &p.tracking;
     println!(
         "pooled: d = {:.4} m, Var_d = {:.4}, CV = {}, within eps = {:.3}, capture rate = {:.2}",
-        p.mean_distance, p.var_distance, p.collisions, p.within_epsilon, p.capture_rate
+        t.mean_distance, t.var_distance, t.collisions, t.within_epsilon, p.capture_rate
     );
     println!(
         "        mean AUV ({:.4}, {:.4}), mean target ({:.4}, {:.4})",
-        p.mean_auv[0], p.mean_auv[1], p.mean_target[0], p.mean_target[1]
+        t.mean_auv[0], t.mean_auv[1], t.mean_target[0], t.mean_target[1]
     );
-    let t = &p.training_return;
+    let ret = &p.training_return;
     println!(
         "        training-episode return: max {:.4} min {:.4} mean {:.4} var {:.6}",
-        t.max, t.min, t.mean, t.var
+        ret.max, ret.min, ret.mean, ret.var
     );
 }

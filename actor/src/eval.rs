@@ -69,11 +69,9 @@ impl Tracking {
     }
 }
 
-/// Statistics of one tracking episode.
+/// The tracking statistics of a set of steps (one episode, or all of them).
 #[derive(Debug, Clone, Serialize)]
-pub struct EpisodeStats {
-    /// Seed the episode started from.
-    pub seed: u64,
+pub struct TrackingSummary {
     /// Mean distance between vehicle and target centres, eq. (13) (m).
     pub mean_distance: f64,
     /// Sample variance of the distance, eq. (14) (m^2).
@@ -86,6 +84,28 @@ pub struct EpisodeStats {
     pub collisions: u32,
     /// Fraction of steps within the capture distance epsilon.
     pub within_epsilon: f64,
+}
+
+impl Tracking {
+    fn summary(&self, collisions: u32, within: u64) -> TrackingSummary {
+        TrackingSummary {
+            mean_distance: self.distance.mean,
+            var_distance: self.distance.var(),
+            mean_auv: self.mean_auv(),
+            mean_target: self.mean_target(),
+            collisions,
+            within_epsilon: within as f64 / self.distance.n.max(1) as f64,
+        }
+    }
+}
+
+/// Statistics of one tracking episode.
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeStats {
+    /// Seed the episode started from.
+    pub seed: u64,
+    #[serde(flatten)]
+    pub tracking: TrackingSummary,
     /// Step of the first capture, if any.
     pub first_capture_step: Option<u32>,
     /// Return of eq. (11) over the episode as training would have run it: up to the first
@@ -120,15 +140,9 @@ impl Spread {
 pub struct Pooled {
     /// Total steps.
     pub steps: u64,
-    /// Eq. (13) over every step of every episode (m).
-    pub mean_distance: f64,
-    /// Eq. (14) over every step of every episode (m^2).
-    pub var_distance: f64,
-    pub mean_auv: [f64; 2],
-    pub mean_target: [f64; 2],
-    /// Collision violations over all episodes.
-    pub collisions: u32,
-    pub within_epsilon: f64,
+    /// Over every step of every episode.
+    #[serde(flatten)]
+    pub tracking: TrackingSummary,
     /// Fraction of episodes with a capture.
     pub capture_rate: f64,
     /// Spread of `training_return` over episodes.
@@ -205,12 +219,7 @@ pub fn evaluate(
         within_total += within;
         per_episode.push(EpisodeStats {
             seed,
-            mean_distance: ep.distance.mean,
-            var_distance: ep.distance.var(),
-            mean_auv: ep.mean_auv(),
-            mean_target: ep.mean_target(),
-            collisions,
-            within_epsilon: within as f64 / f64::from(settings.steps.max(1)),
+            tracking: ep.summary(collisions, within),
             first_capture_step: first_capture,
             training_return: ret,
         });
@@ -220,12 +229,7 @@ pub fn evaluate(
     let episodes = per_episode.len().max(1) as f64;
     let pooled = Pooled {
         steps,
-        mean_distance: all.distance.mean,
-        var_distance: all.distance.var(),
-        mean_auv: all.mean_auv(),
-        mean_target: all.mean_target(),
-        collisions: per_episode.iter().map(|e| e.collisions).sum(),
-        within_epsilon: within_total as f64 / steps.max(1) as f64,
+        tracking: all.summary(per_episode.iter().map(|e| e.tracking.collisions).sum(), within_total),
         capture_rate: per_episode.iter().filter(|e| e.first_capture_step.is_some()).count() as f64 / episodes,
         training_return: Spread::of(per_episode.iter().map(|e| e.training_return)),
     };
