@@ -173,7 +173,6 @@ async fn loopback(repeats: usize) -> anyhow::Result<()> {
     let updates = 200usize;
     let mut latencies = Vec::with_capacity(updates * 8);
     let mut handles = Vec::new();
-    let start = Instant::now();
     for sub in subs {
         let sent = Arc::clone(&sent);
         handles.push(tokio::spawn(async move {
@@ -200,7 +199,6 @@ async fn loopback(repeats: usize) -> anyhow::Result<()> {
     for h in handles {
         latencies.extend(h.await??);
     }
-    let _ = start;
     println!("policy update ({size} bytes) to 8 subscribers on loopback, {updates} updates:");
     println!(
         "  latency p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",

@@ -263,7 +263,7 @@ impl Env for AuvEnv {
 
     fn step(&mut self, action: &[f32], obs: &mut [f32]) -> Result<Step<AuvInfo>, EnvError> {
         check_action(action, AUV_ACT_DIM)?;
-        let m = Arc::clone(&self.model);
+        let m = &*self.model;
         let cfg = &m.cfg;
         let cmd = m.actuators.command(action[0], action[1]);
         let dt = cfg.episode.dt;

@@ -42,15 +42,6 @@ pub enum Kind {
     PolicySnapshot = 8,
 }
 
-impl Kind {
-    fn from_u8(v: u8) -> Option<Kind> {
-        use Kind::*;
-        [Hello, Rejection, Trajectory, PolicyUpdate, ScoreRequest, ScoreReply, Control, PolicySnapshot]
-            .into_iter()
-            .find(|k| *k as u8 == v)
-    }
-}
-
 /// A message type and its kind.
 pub trait Message: Serialize + DeserializeOwned {
     const KIND: Kind;
@@ -122,12 +113,6 @@ pub fn encode<M: Message>(msg: &M) -> Result<Vec<u8>, CodecError> {
     out[8..12].copy_from_slice(&len32.to_le_bytes());
     out[12..16].copy_from_slice(&crc.to_le_bytes());
     Ok(out)
-}
-
-/// The kind written in an envelope, after checking magic and version.
-pub fn peek_kind(bytes: &[u8]) -> Result<Kind, CodecError> {
-    let h = header(bytes)?;
-    Kind::from_u8(h.kind).ok_or(CodecError::WrongKind { expected: Kind::Hello, found: h.kind })
 }
 
 struct Header {

@@ -228,11 +228,6 @@ impl<M: Message> Subscriber<M> {
         Ok(self.decode(&sample))
     }
 
-    /// The next message if one is waiting.
-    pub fn try_recv(&self) -> Option<Received<M>> {
-        self.inner.try_recv().ok().flatten().map(|s| self.decode(&s))
-    }
-
     fn decode(&self, sample: &Sample) -> Received<M> {
         let bytes = sample.payload().to_bytes();
         Received {
