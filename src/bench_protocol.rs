@@ -7,7 +7,7 @@ use mag_protocol::codec::{self, DEFAULT_LIMIT};
 use mag_protocol::floats::Floats;
 use mag_protocol::keys::RunKeys;
 use mag_protocol::message::{PolicyUpdate, TrajectoryChunk};
-use mag_protocol::snapshot::{Activation, PolicySnapshot, Scratch};
+use mag_protocol::snapshot::{Activation, Head, PolicySnapshot, Scratch};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use mag_protocol::transport::{self, Publisher, Subscriber, TransportConfig};
 use rand::{Rng, SeedableRng};
@@ -32,6 +32,7 @@ pub fn policy_2x128(version: u64) -> PolicySnapshot {
         act_dim: AUV_ACT_DIM as u32,
         hidden: vec![128, 128],
         activation: Activation::Tanh,
+        head: Head::Gaussian,
         obs_mean: Floats(vec![0.0; AUV_OBS_DIM]),
         obs_std: Floats(vec![1.0; AUV_OBS_DIM]),
         obs_clip: 5.0,

@@ -6,8 +6,11 @@ mod bench_protocol;
 mod demo;
 mod eval;
 mod inspect;
+mod learn;
 mod plot;
 mod policy;
+mod run_config;
+mod sync_run;
 
 use clap::{Parser, Subcommand};
 
@@ -27,6 +30,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Check a demonstration file and summarise it.
     Inspect(inspect::InspectArgs),
+    /// Train in one process, synchronously (no Zenoh): reproducible, resumable.
+    Learn(learn::LearnArgs),
     /// Measure throughput.
     Bench(bench::BenchArgs),
     /// Print a scene's resolved config, every field explicit.
@@ -49,6 +54,7 @@ fn main() -> std::process::ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Inspect(a) => inspect::run(a),
+        Command::Learn(a) => learn::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Scene { scene } => {
             mag_actor::scene::Scene::load(&scene).map(|s| print!("{}", s.to_toml())).map_err(Into::into)

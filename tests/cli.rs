@@ -164,7 +164,7 @@ fn scene_prints_a_resolved_config_that_loads_back() {
 #[test]
 fn eval_takes_a_policy_file_and_refuses_one_of_another_shape() {
     use mag_protocol::floats::Floats;
-    use mag_protocol::snapshot::{Activation, PolicySnapshot};
+    use mag_protocol::snapshot::{Activation, Head, PolicySnapshot};
     let dir = scratch("policy");
     let make = |obs_dim: u32| {
         let mut s = PolicySnapshot {
@@ -173,6 +173,7 @@ fn eval_takes_a_policy_file_and_refuses_one_of_another_shape() {
             act_dim: 2,
             hidden: vec![8],
             activation: Activation::Tanh,
+            head: Head::Gaussian,
             obs_mean: Floats(vec![0.0; obs_dim as usize]),
             obs_std: Floats(vec![1.0; obs_dim as usize]),
             obs_clip: 5.0,

@@ -101,6 +101,33 @@ impl<E: Env> VecEnv<E> {
         Ok(v)
     }
 
+    /// Rebuilds a vector of environments mid-run: environment `i` restarts episode
+    /// `positions[i].0` of its stream and replays the actions `positions[i].1` taken in it so
+    /// far. Environments are deterministic, so this restores the exact state a run had.
+    pub fn resume(envs: Vec<E>, base_seed: u64, positions: &[(u64, &[f32])]) -> Result<Self, EnvError> {
+        let mut v = Self::new(envs, base_seed)?;
+        assert_eq!(positions.len(), v.len(), "one position per environment");
+        let (od, ad) = (v.obs_dim, v.act_dim);
+        for (i, &(episode, actions)) in positions.iter().enumerate() {
+            if actions.len() % ad != 0 {
+                return Err(EnvError::ActionShape { found: actions.len() % ad, expected: ad });
+            }
+            v.episodes[i] = episode;
+            let obs = &mut v.obs[i * od..(i + 1) * od];
+            v.envs[i].reset(episode_seed(base_seed, i as u64, episode), obs)?;
+            for a in actions.chunks_exact(ad) {
+                v.steps[i] = v.envs[i].step(a, obs)?;
+            }
+            v.final_obs[i * od..(i + 1) * od].copy_from_slice(obs);
+        }
+        Ok(v)
+    }
+
+    /// The episode number environment `i` is in (0 for its first).
+    pub fn episode(&self, i: usize) -> u64 {
+        self.episodes[i]
+    }
+
     pub fn len(&self) -> usize {
         self.envs.len()
     }

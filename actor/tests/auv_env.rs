@@ -278,3 +278,32 @@ fn a_vector_of_environments_resets_finished_episodes_and_keeps_their_final_obser
         assert_eq!(v.final_obs(k), &v.obs()[k * AUV_OBS_DIM..(k + 1) * AUV_OBS_DIM]);
     }
 }
+
+#[test]
+fn a_resumed_vector_of_environments_continues_exactly_where_the_original_was() {
+    let cfg = scene("scene1");
+    let model = AuvModel::new(&cfg);
+    let make = || (0..2).map(|_| AuvEnv::new(model.clone(), Mode::Training)).collect::<Vec<_>>();
+    let mut v = VecEnv::new(make(), 5).unwrap();
+    let mut logs: Vec<Vec<f32>> = vec![Vec::new(); 2];
+    for t in 0..150 {
+        let a = [((t as f32) * 0.1).sin(), 0.8, -0.3, ((t as f32) * 0.05).cos()];
+        v.step(&a).unwrap();
+        for (k, log) in logs.iter_mut().enumerate() {
+            if v.steps()[k].done() {
+                log.clear();
+            } else {
+                log.extend_from_slice(&a[k * 2..k * 2 + 2]);
+            }
+        }
+    }
+    let positions: Vec<(u64, &[f32])> = (0..2).map(|k| (v.episode(k), logs[k].as_slice())).collect();
+    let mut w = VecEnv::resume(make(), 5, &positions).unwrap();
+    assert_eq!(v.obs(), w.obs());
+    for _ in 0..50 {
+        v.step(&[0.3, 0.9, 0.1, -0.9]).unwrap();
+        w.step(&[0.3, 0.9, 0.1, -0.9]).unwrap();
+        assert_eq!(v.obs(), w.obs());
+        assert_eq!(v.steps(), w.steps());
+    }
+}

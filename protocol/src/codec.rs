@@ -20,7 +20,7 @@ use serde::de::DeserializeOwned;
 
 /// The protocol version this build speaks. Bump it on any change of a message or of the
 /// observation layout.
-pub const PROTOCOL_VERSION: u16 = 1;
+pub const PROTOCOL_VERSION: u16 = 2;
 /// Bodies larger than this are refused unless a caller gives another limit (bytes).
 pub const DEFAULT_LIMIT: usize = 64 << 20;
 /// Size of the envelope header (bytes).

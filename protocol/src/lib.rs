@@ -4,9 +4,11 @@
 //! ([`spaces`]), demonstration files ([`demo`]), key expressions ([`keys`]), messages
 //! ([`message`]) in their envelope ([`codec`]), the policy snapshot with the forward pass every
 //! process computes identically ([`snapshot`]), and the Zenoh transport ([`transport`]). Nothing
-//! here depends on a simulator or on a tensor library.
+//! here depends on a simulator or on a tensor library. The [`checkpoint`] container is shared by
+//! the processes that train.
 
 pub mod atomic_file;
+pub mod checkpoint;
 pub mod codec;
 pub mod demo;
 pub mod floats;

@@ -2,7 +2,9 @@
 //! process computes identically (no tensor library).
 //!
 //! Network: observation -> normalise ((o - mean) / std, clamped to +-clip) -> hidden layers with
-//! an activation -> linear mean head; a state-independent log standard deviation per action.
+//! an activation -> a linear output layer read by the [`Head`]: either the Gaussian mean with a
+//! state-independent log standard deviation per action (PPO), or mean and log-std of a Gaussian
+//! squashed by tanh (SAC).
 //! Weights are flat f32, layer after layer: the weight matrix `[inputs][outputs]` row-major, then
 //! the bias `[outputs]`. Saved to a file, the snapshot is the trained controller a vehicle runs.
 
@@ -17,14 +19,29 @@ use crate::floats::Floats;
 /// Widest layer or observation a snapshot may have.
 pub const MAX_WIDTH: u32 = 4096;
 const HALF_LN_2PI: f32 = 0.918_938_5;
+/// Keeps log(1 - tanh(u)^2) finite at saturation (as the SAC learner).
+const SQUASH_EPS: f32 = 1e-6;
 
 /// The hidden layers' activation.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Activation {
     Tanh,
     Relu,
     /// x * sigmoid(x), as ML-Agents uses.
     Swish,
+}
+
+/// How the output layer's values become an action distribution.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Head {
+    /// Output = mean; the action is mean + exp(log_std) * noise (unbounded; the environment
+    /// clips it). `log_std` holds one value per action.
+    Gaussian,
+    /// Output = [mean, s] per action; log-std = lo + (hi - lo) (tanh(s) + 1) / 2; the action is
+    /// tanh(mean + exp(log-std) * noise), its deterministic version tanh(mean). `log_std` is empty.
+    Squashed { log_std_min: f32, log_std_max: f32 },
 }
 
 /// A policy at one version.
@@ -37,6 +54,7 @@ pub struct PolicySnapshot {
     /// Widths of the hidden layers.
     pub hidden: Vec<u32>,
     pub activation: Activation,
+    pub head: Head,
     /// Observation normaliser: running mean and standard deviation (eps included), and the
     /// clamp applied after normalising.
     pub obs_mean: Floats,
@@ -44,7 +62,7 @@ pub struct PolicySnapshot {
     pub obs_clip: f32,
     /// All layers' weights and biases, see the module docs.
     pub weights: Floats,
-    /// Log standard deviation of the Gaussian, per action.
+    /// Log standard deviation of the Gaussian, per action (empty for a squashed head).
     pub log_std: Floats,
 }
 
@@ -65,6 +83,8 @@ pub enum InvalidSnapshot {
     Std { index: usize, value: f32 },
     #[error("obs_clip must be > 0, got {0}")]
     Clip(f32),
+    #[error("squashed head bounds [{0}, {1}] are not a finite range")]
+    Bounds(f32, f32),
 }
 
 /// A snapshot file that could not be read or written, with the file named.
@@ -95,17 +115,26 @@ pub enum SnapshotFileError {
 pub struct Scratch {
     a: Vec<f32>,
     b: Vec<f32>,
+    head: Vec<f32>,
 }
 
 /// How many observations the batched pass computes together.
 pub const BATCH: usize = 16;
 
 impl PolicySnapshot {
-    /// Layer shapes (inputs, outputs), input layer first, mean head last.
+    /// Values the output layer produces per observation.
+    pub fn out_width(&self) -> usize {
+        match self.head {
+            Head::Gaussian => self.act_dim as usize,
+            Head::Squashed { .. } => 2 * self.act_dim as usize,
+        }
+    }
+
+    /// Layer shapes (inputs, outputs), input layer first, output layer last.
     pub fn layers(&self) -> Vec<(usize, usize)> {
         let mut widths = vec![self.obs_dim as usize];
         widths.extend(self.hidden.iter().map(|&h| h as usize));
-        widths.push(self.act_dim as usize);
+        widths.push(self.out_width());
         widths.windows(2).map(|w| (w[0], w[1])).collect()
     }
 
@@ -129,8 +158,13 @@ impl PolicySnapshot {
             ("obs_mean", &self.obs_mean, od),
             ("obs_std", &self.obs_std, od),
             ("weights", &self.weights, self.parameter_count()),
-            ("log_std", &self.log_std, self.act_dim as usize),
+            ("log_std", &self.log_std, if self.head == Head::Gaussian { self.act_dim as usize } else { 0 }),
         ];
+        if let Head::Squashed { log_std_min: lo, log_std_max: hi } = self.head
+            && !(lo.is_finite() && hi.is_finite() && lo < hi)
+        {
+            return Err(InvalidSnapshot::Bounds(lo, hi));
+        }
         for (what, v, expected) in parts {
             if v.len() != expected {
                 return Err(InvalidSnapshot::Length { what, found: v.len(), expected });
@@ -159,17 +193,25 @@ impl PolicySnapshot {
         );
     }
 
-    /// The mean action for one observation, written into `out` (`act_dim` floats).
+    /// The deterministic action for one observation (the mean, squashed for a squashed head),
+    /// written into `out` (`act_dim` floats).
     pub fn mean_action(&self, obs: &[f32], out: &mut [f32], scratch: &mut Scratch) {
-        assert_eq!(obs.len(), self.obs_dim as usize, "observation size");
         assert_eq!(out.len(), self.act_dim as usize, "action size");
-        let Scratch { a, b } = scratch;
+        self.head_output(obs, scratch);
+        self.deterministic(&scratch.head, out);
+    }
+
+    /// Output-layer values for one observation, left in `scratch.head`.
+    fn head_output(&self, obs: &[f32], scratch: &mut Scratch) {
+        assert_eq!(obs.len(), self.obs_dim as usize, "observation size");
+        let ow = self.out_width();
+        let Scratch { a, b, head } = scratch;
         self.normalise_into(obs, a);
         let mut offset = 0;
         let n_layers = self.hidden.len() + 1;
         for l in 0..n_layers {
             let inputs = if l == 0 { self.obs_dim as usize } else { self.hidden[l - 1] as usize };
-            let outputs = if l + 1 == n_layers { self.act_dim as usize } else { self.hidden[l] as usize };
+            let outputs = if l + 1 == n_layers { ow } else { self.hidden[l] as usize };
             let w = &self.weights[offset..offset + inputs * outputs];
             let bias = &self.weights[offset + inputs * outputs..offset + inputs * outputs + outputs];
             offset += inputs * outputs + outputs;
@@ -181,20 +223,45 @@ impl PolicySnapshot {
             }
             std::mem::swap(a, b);
         }
-        out.copy_from_slice(&a[..self.act_dim as usize]);
+        head.clear();
+        head.extend_from_slice(&a[..ow]);
     }
 
-    /// Mean actions for `n = obs.len() / obs_dim` observations, written into `out`
-    /// (`n * act_dim` floats). Observations are taken [`BATCH`] at a time with activations laid
-    /// out feature-major, so each weight is read once per batch and the arithmetic runs across
-    /// observations in vector registers.
+    /// The deterministic action from one observation's output-layer values.
+    fn deterministic(&self, raw: &[f32], out: &mut [f32]) {
+        let ad = self.act_dim as usize;
+        match self.head {
+            Head::Gaussian => out.copy_from_slice(&raw[..ad]),
+            Head::Squashed { .. } => out.iter_mut().zip(&raw[..ad]).for_each(|(o, m)| *o = m.tanh()),
+        }
+    }
+
+    /// Deterministic actions for `n = obs.len() / obs_dim` observations, written into `out`
+    /// (`n * act_dim` floats).
     pub fn mean_actions(&self, obs: &[f32], out: &mut [f32], scratch: &mut Scratch) {
-        let (od, ad) = (self.obs_dim as usize, self.act_dim as usize);
+        let (od, ad, ow) = (self.obs_dim as usize, self.act_dim as usize, self.out_width());
+        assert_eq!(out.len(), obs.len() / od * ad, "action batch size");
+        let mut raw = std::mem::take(&mut scratch.head);
+        raw.resize(obs.len() / od * ow, 0.0);
+        self.head_outputs(obs, &mut raw, scratch);
+        for (r, o) in raw.chunks_exact(ow).zip(out.chunks_exact_mut(ad)) {
+            self.deterministic(r, o);
+        }
+        scratch.head = raw;
+    }
+
+    /// Output-layer values for `n = obs.len() / obs_dim` observations, written into `out`
+    /// (`n * out_width()` floats); [`PolicySnapshot::sample_from`] turns each row into an
+    /// action. Observations are taken [`BATCH`] at a time with activations laid out
+    /// feature-major, so each weight is read once per batch and the arithmetic runs across
+    /// observations in vector registers.
+    pub fn head_outputs(&self, obs: &[f32], out: &mut [f32], scratch: &mut Scratch) {
+        let (od, ad) = (self.obs_dim as usize, self.out_width());
         assert_eq!(obs.len() % od, 0, "observation batch size");
         let n = obs.len() / od;
-        assert_eq!(out.len(), n * ad, "action batch size");
+        assert_eq!(out.len(), n * ad, "output batch size");
         let n_layers = self.hidden.len() + 1;
-        let Scratch { a, b } = scratch;
+        let Scratch { a, b, .. } = scratch;
         let c = self.obs_clip;
         for start in (0..n).step_by(BATCH) {
             let rows = BATCH.min(n - start);
@@ -229,7 +296,7 @@ impl PolicySnapshot {
         }
     }
 
-    /// Samples an action from the Gaussian policy with the caller's RNG; returns its
+    /// Samples an action for one observation with the caller's RNG; returns its
     /// log-probability (summed over action dimensions).
     pub fn sample_action<R: Rng>(
         &self,
@@ -238,29 +305,54 @@ impl PolicySnapshot {
         scratch: &mut Scratch,
         rng: &mut R,
     ) -> f32 {
-        self.mean_action(obs, out, scratch);
-        self.sample_around(out, rng)
+        self.head_output(obs, scratch);
+        self.sample_from(&scratch.head, out, rng)
     }
 
-    /// Turns mean actions (in place) into a sample; returns its log-probability.
-    pub fn sample_around<R: Rng>(&self, mean: &mut [f32], rng: &mut R) -> f32 {
+    /// Mean and log-std per action of one observation's output-layer values.
+    fn gaussian(&self, raw: &[f32], i: usize) -> (f32, f32) {
+        match self.head {
+            Head::Gaussian => (raw[i], self.log_std[i]),
+            Head::Squashed { log_std_min: lo, log_std_max: hi } => {
+                let s = raw[self.act_dim as usize + i];
+                (raw[i], lo + 0.5 * (hi - lo) * (s.tanh() + 1.0))
+            }
+        }
+    }
+
+    /// Samples an action from one observation's output-layer values (a row of
+    /// [`PolicySnapshot::head_outputs`]); returns its log-probability.
+    pub fn sample_from<R: Rng>(&self, raw: &[f32], action: &mut [f32], rng: &mut R) -> f32 {
         let mut logp = 0.0;
-        for (m, &ls) in mean.iter_mut().zip(self.log_std.iter()) {
+        for (i, a) in action.iter_mut().enumerate() {
+            let (m, ls) = self.gaussian(raw, i);
             let eps: f32 = rng.sample(rand_distr::StandardNormal);
-            *m += ls.exp() * eps;
+            *a = m + ls.exp() * eps;
             logp += -0.5 * eps * eps - ls - HALF_LN_2PI;
+            if let Head::Squashed { .. } = self.head {
+                *a = a.tanh();
+                logp -= (1.0 - *a * *a + SQUASH_EPS).ln();
+            }
         }
         logp
     }
 
-    /// Log-probability of `action` under the Gaussian around `mean`.
-    pub fn log_prob(&self, mean: &[f32], action: &[f32]) -> f32 {
-        mean.iter()
-            .zip(action)
-            .zip(self.log_std.iter())
-            .map(|((m, a), ls)| {
-                let z = (a - m) / ls.exp();
-                -0.5 * z * z - ls - HALF_LN_2PI
+    /// Log-probability of `action` given one observation's output-layer values.
+    pub fn log_prob(&self, raw: &[f32], action: &[f32]) -> f32 {
+        action
+            .iter()
+            .enumerate()
+            .map(|(i, &a)| {
+                let (m, ls) = self.gaussian(raw, i);
+                let (u, correction) = match self.head {
+                    Head::Gaussian => (a, 0.0),
+                    Head::Squashed { .. } => {
+                        let a = a.clamp(-1.0 + 1e-6, 1.0 - 1e-6);
+                        (a.atanh(), (1.0 - a * a + SQUASH_EPS).ln())
+                    }
+                };
+                let z = (u - m) / ls.exp();
+                -0.5 * z * z - ls - HALF_LN_2PI - correction
             })
             .sum()
     }

@@ -5,7 +5,7 @@ use mag_protocol::codec::{self, CodecError, HEADER_LEN, Message, PROTOCOL_VERSIO
 use mag_protocol::floats::Floats;
 use mag_protocol::keys::Role;
 use mag_protocol::message::*;
-use mag_protocol::snapshot::{Activation, PolicySnapshot};
+use mag_protocol::snapshot::{Activation, Head, PolicySnapshot};
 use proptest::prelude::*;
 
 fn floats(max: usize) -> impl Strategy<Value = Floats> {
@@ -51,6 +51,7 @@ fn snapshot(version: u64) -> PolicySnapshot {
         act_dim: 2,
         hidden: vec![4],
         activation: Activation::Tanh,
+        head: Head::Gaussian,
         obs_mean: Floats(vec![0.0; 3]),
         obs_std: Floats(vec![1.0; 3]),
         obs_clip: 5.0,

@@ -7,7 +7,7 @@ use mag_protocol::codec::{CodecError, DEFAULT_LIMIT};
 use mag_protocol::floats::Floats;
 use mag_protocol::keys::{Role, RunKeys};
 use mag_protocol::message::{PolicyUpdate, TrajectoryChunk};
-use mag_protocol::snapshot::{Activation, PolicySnapshot};
+use mag_protocol::snapshot::{Activation, Head, PolicySnapshot};
 use mag_protocol::transport::{self, Members, Publisher, Server, Subscriber, TransportConfig};
 
 fn free_port() -> u16 {
@@ -41,6 +41,7 @@ fn snapshot() -> PolicySnapshot {
         act_dim: 1,
         hidden: vec![3],
         activation: Activation::Tanh,
+        head: Head::Gaussian,
         obs_mean: Floats(vec![0.0; 2]),
         obs_std: Floats(vec![1.0; 2]),
         obs_clip: 5.0,

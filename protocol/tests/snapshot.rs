@@ -1,7 +1,7 @@
 //! The policy snapshot's forward pass against a plain reference, sampling, and its file.
 
 use mag_protocol::floats::Floats;
-use mag_protocol::snapshot::{Activation, InvalidSnapshot, PolicySnapshot, Scratch, SnapshotFileError};
+use mag_protocol::snapshot::{Activation, Head, InvalidSnapshot, PolicySnapshot, Scratch, SnapshotFileError};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -18,6 +18,7 @@ fn random_snapshot(
         act_dim: act,
         hidden,
         activation,
+        head: Head::Gaussian,
         obs_mean: Floats((0..obs).map(|_| rng.random_range(-1.0..1.0)).collect()),
         obs_std: Floats((0..obs).map(|_| rng.random_range(0.5..2.0)).collect()),
         obs_clip: 5.0,

@@ -1,0 +1,17 @@
+//! Learners on burn 0.22 (Flex CPU backend): the PPO generator of the paper and SAC for the
+//! comparison, with crash-safe checkpoints in the protocol's checkpoint format.
+//!
+//! The learners are libraries driven with experience ([`segment::Segment`]s for PPO, transitions
+//! for SAC); the `mag` binary runs them in-process or behind Zenoh. Policies leave as protocol
+//! [`mag_protocol::snapshot::PolicySnapshot`]s, which actors run without burn.
+
+pub mod config;
+pub mod error;
+pub mod gae;
+pub mod nets;
+pub mod normalizer;
+pub mod ppo;
+pub mod replay;
+pub mod sac;
+pub mod segment;
+pub mod state;

@@ -1,0 +1,532 @@
+//! The PPO generator: a Gaussian policy with a state-independent log-std, a separate critic with
+//! one value head per reward signal, and the ML-Agents update (GAE per signal, advantages
+//! averaged over signals and normalised over the buffer, per-dimension or joint ratio clipping,
+//! value clipping, entropy bonus, linear schedules) with the paper's KL bound (eq. 9).
+//!
+//! The policy used as "old" in the ratio is the one at the start of the update, re-evaluated by
+//! the learner on the buffer after the normaliser has taken the buffer in; with samples from the
+//! current policy version that is exactly the policy that acted.
+
+use burn::module::{Module, Param};
+use burn::nn::Linear;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use mag_protocol::checkpoint::{Checkpoint, CheckpointError};
+use mag_protocol::floats::Floats;
+use mag_protocol::snapshot::{Head, PolicySnapshot};
+use rand::SeedableRng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::{PpoConfig, RatioClip};
+use crate::error::LearnerError;
+use crate::gae::{GaeInput, gae};
+use crate::nets::{self, LN_2PI, Mlp, matrix, values};
+use crate::normalizer::Normalizer;
+use crate::segment::Segment;
+use crate::state;
+
+/// A reward signal the critic has a head for.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Signal {
+    /// `extrinsic`, `gail`, ...: names the per-signal statistics.
+    pub name: String,
+    /// Discount of this signal.
+    pub gamma: f64,
+}
+
+/// Policy and critic, trained by one optimiser (ML-Agents).
+#[derive(Module, Debug)]
+pub struct PpoModel {
+    pub policy: Mlp,
+    pub mean: Linear,
+    pub log_std: Param<Tensor<1>>,
+    pub critic: Mlp,
+    /// One output per reward signal.
+    pub values: Linear,
+}
+
+impl PpoModel {
+    pub fn new(cfg: &PpoConfig, obs_dim: usize, act_dim: usize, signals: usize, device: &Device) -> Self {
+        let policy = Mlp::new(obs_dim, &cfg.policy, device);
+        let critic = Mlp::new(obs_dim, &cfg.critic, device);
+        let mean = nets::linear(policy.out_dim(), act_dim, cfg.policy.init, cfg.mean_gain, device);
+        let values = nets::linear(critic.out_dim(), signals, cfg.critic.init, 1.0, device);
+        let log_std = Param::from_tensor(Tensor::full([act_dim], cfg.init_log_std, device));
+        Self { policy, mean, log_std, critic, values }
+    }
+}
+
+/// Learner counters, all checkpointed.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Counters {
+    /// Env steps trained on.
+    pub env_steps: u64,
+    /// Completed updates.
+    pub updates: u64,
+    /// Version of the policy the learner holds (= updates, plus any offset a resumed run had).
+    pub policy_version: u64,
+    /// Optimiser steps skipped for a non-finite loss or gradient, in total and in a row.
+    pub nonfinite_skipped: u64,
+    pub nonfinite_streak: u32,
+}
+
+/// What one update did, with the usual metric names.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct PpoStats {
+    pub policy_loss: f64,
+    pub value_loss: f64,
+    pub entropy: f64,
+    /// Mean over minibatches of E[(r - 1) - ln r], r the ratio to the pre-update policy.
+    pub approx_kl: f64,
+    /// Fraction of ratios outside 1 +- epsilon.
+    pub clipfrac: f64,
+    /// Per signal, 1 - Var(target - value) / Var(target) on the buffer before the update.
+    pub explained_variance: Vec<(String, f64)>,
+    /// Per signal, the mean value target (discounted return estimate) over the buffer.
+    pub returns: Vec<(String, f64)>,
+    pub grad_norm: f64,
+    pub learning_rate: f64,
+    pub epsilon: f64,
+    pub beta: f64,
+    /// Minibatch steps taken, and whether the KL bound ended the update early.
+    pub minibatches: u32,
+    pub kl_stopped: bool,
+    pub nonfinite_skipped: u32,
+    pub steps: usize,
+}
+
+#[derive(Serialize, Deserialize)]
+struct PpoState {
+    obs_dim: usize,
+    act_dim: usize,
+    signals: Vec<Signal>,
+    normalizer: Normalizer,
+    counters: Counters,
+    rng: ChaCha8Rng,
+}
+
+/// A PPO learner: feed it segments with [`Ppo::update`], export its policy with
+/// [`Ppo::snapshot`].
+pub struct Ppo {
+    cfg: PpoConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    signals: Vec<Signal>,
+    device: Device,
+    model: PpoModel,
+    optim: ModuleOptimizer,
+    params: Vec<(burn::module::ParamId, usize)>,
+    normalizer: Normalizer,
+    counters: Counters,
+    rng: ChaCha8Rng,
+}
+
+/// The buffer turned into training rows.
+struct Rows {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+    old_log_probs: Vec<f32>,
+    old_values: Vec<f32>,
+    returns: Vec<f32>,
+    advantages: Vec<f32>,
+}
+
+impl Ppo {
+    /// A fresh learner; `seed` fixes the initial weights and the minibatch order.
+    pub fn new(
+        cfg: PpoConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        signals: Vec<Signal>,
+        seed: u64,
+    ) -> Result<Self, LearnerError> {
+        cfg.validate("ppo")?;
+        assert!(!signals.is_empty(), "at least one reward signal");
+        let base = Device::flex();
+        base.seed(seed);
+        let device = base.autodiff();
+        let model = PpoModel::new(&cfg, obs_dim, act_dim, signals.len(), &device);
+        let optim = adam(&cfg);
+        let params = nets::float_params(&model);
+        Ok(Self {
+            normalizer: Normalizer::new(obs_dim, cfg.obs_clip, cfg.normalize),
+            cfg,
+            obs_dim,
+            act_dim,
+            signals,
+            device,
+            model,
+            optim,
+            params,
+            counters: Counters::default(),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5050_4f00),
+        })
+    }
+
+    pub fn config(&self) -> &PpoConfig {
+        &self.cfg
+    }
+
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    pub fn signals(&self) -> &[Signal] {
+        &self.signals
+    }
+
+    pub fn normalizer(&self) -> &Normalizer {
+        &self.normalizer
+    }
+
+    /// Progress of the schedules, 0 at the start and 1 at `max_steps`.
+    fn progress(&self) -> f64 {
+        self.counters.env_steps as f64 / self.cfg.max_steps as f64
+    }
+
+    fn check_segment(&self, s: &Segment) -> Result<(), LearnerError> {
+        let n = s.steps();
+        let truncations = s.flags.iter().filter(|f| **f & mag_protocol::message::TRUNCATED != 0).count();
+        let checks: [(&'static str, usize, usize); 5] = [
+            ("segment obs", s.obs.len(), n * self.obs_dim),
+            ("segment actions", s.actions.len(), n * self.act_dim),
+            ("segment rewards", s.rewards.len(), n * self.signals.len()),
+            ("segment truncated_obs", s.truncated_obs.len(), truncations * self.obs_dim),
+            ("segment next_obs", s.next_obs.len(), self.obs_dim),
+        ];
+        for (what, found, expected) in checks {
+            if found != expected {
+                return Err(LearnerError::Shape { what, found, expected });
+            }
+        }
+        Ok(())
+    }
+
+    /// One PPO update on `segments` (at least `batch_size` steps in all).
+    pub fn update(&mut self, segments: &[Segment]) -> Result<PpoStats, LearnerError> {
+        for s in segments {
+            self.check_segment(s)?;
+        }
+        let n: usize = segments.iter().map(Segment::steps).sum();
+        let bs = self.cfg.batch_size as usize;
+        if n < bs {
+            return Err(LearnerError::Shape { what: "update buffer steps", found: n, expected: bs });
+        }
+        let progress = self.progress();
+        let sched = self.cfg.schedule;
+        let lr = sched.at(self.cfg.learning_rate, self.cfg.learning_rate_end, progress);
+        let eps = sched.at(self.cfg.epsilon, self.cfg.epsilon_end, progress);
+        let beta = sched.at(self.cfg.beta, self.cfg.beta_end, progress);
+
+        for s in segments {
+            self.normalizer.update(&s.obs);
+        }
+        let (rows, mut stats) = self.prepare(segments);
+        stats.learning_rate = lr;
+        stats.epsilon = eps;
+        stats.beta = beta;
+        stats.steps = n;
+
+        let (od, ad, ns) = (self.obs_dim, self.act_dim, self.signals.len());
+        let mut order: Vec<usize> = (0..n).collect();
+        let per_epoch = n / bs;
+        let (mut sum_pl, mut sum_vl, mut sum_kl, mut sum_cf, mut sum_gn, mut taken) =
+            (0.0, 0.0, 0.0, 0.0, 0.0, 0u32);
+        'epochs: for _ in 0..self.cfg.epochs {
+            order.shuffle(&mut self.rng);
+            for mb in 0..per_epoch {
+                let idx = &order[mb * bs..(mb + 1) * bs];
+                let gather = |src: &[f32], w: usize| -> Vec<f32> {
+                    let mut out = Vec::with_capacity(idx.len() * w);
+                    for &i in idx {
+                        out.extend_from_slice(&src[i * w..(i + 1) * w]);
+                    }
+                    out
+                };
+                let d = &self.device;
+                let obs = matrix(gather(&rows.obs, od), bs, od, d);
+                let act = matrix(gather(&rows.actions, ad), bs, ad, d);
+                let old_lp = matrix(gather(&rows.old_log_probs, ad), bs, ad, d);
+                let old_v = matrix(gather(&rows.old_values, ns), bs, ns, d);
+                let ret = matrix(gather(&rows.returns, ns), bs, ns, d);
+                let adv = matrix(gather(&rows.advantages, 1), bs, 1, d);
+
+                let m = &self.model;
+                let mean = m.mean.forward(m.policy.forward(obs.clone(), self.cfg.policy.activation));
+                let log_std = m.log_std.val();
+                let log_std2 = log_std.clone().unsqueeze_dim::<2>(0).expand([bs, ad]);
+                let mut lp = nets::normal_log_prob(act, mean, log_std2);
+                let mut old = old_lp;
+                if self.cfg.ratio_clip == RatioClip::Joint {
+                    lp = lp.sum_dim(1);
+                    old = old.sum_dim(1);
+                }
+                let width = lp.dims()[1];
+                let log_ratio = lp - old;
+                let ratio = log_ratio.clone().exp();
+                let adv_w = adv.expand([bs, width]);
+                let s1 = ratio.clone() * adv_w.clone();
+                let s2 = ratio.clone().clamp(1.0 - eps, 1.0 + eps) * adv_w;
+                let policy_loss = s1.min_pair(s2).mean().neg();
+
+                let v = m.values.forward(m.critic.forward(obs, self.cfg.critic.activation));
+                let err = (ret.clone() - v.clone()).powi_scalar(2);
+                let value_loss = if self.cfg.value_clip {
+                    let clipped = old_v.clone() + (v - old_v).clamp(-eps, eps);
+                    err.max_pair((ret - clipped).powi_scalar(2)).mean()
+                } else {
+                    err.mean()
+                };
+                let entropy = log_std.add_scalar(0.5 + 0.5 * LN_2PI).sum();
+                let loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
+                    - entropy.mul_scalar(beta);
+
+                let (r, lr_vals) = (values(ratio), values(log_ratio));
+                let kl = r.iter().zip(&lr_vals).map(|(r, l)| f64::from((r - 1.0) - l)).sum::<f64>()
+                    / r.len() as f64;
+                let clipfrac =
+                    r.iter().filter(|r| (**r - 1.0).abs() as f64 > eps).count() as f64 / r.len() as f64;
+                if self.cfg.kl_delta > 0.0 && kl > self.cfg.kl_delta {
+                    stats.kl_stopped = true;
+                    sum_kl += kl;
+                    sum_cf += clipfrac;
+                    break 'epochs;
+                }
+                let loss_value = f64::from(loss.clone().into_scalar::<f32>());
+                let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
+                let norm = nets::grad_norm(&grads, &self.params);
+                if !loss_value.is_finite() || !norm.is_finite() {
+                    stats.nonfinite_skipped += 1;
+                    self.counters.nonfinite_skipped += 1;
+                    self.counters.nonfinite_streak += 1;
+                    if self.counters.nonfinite_streak >= self.cfg.max_nonfinite {
+                        return Err(LearnerError::NonFinite(self.counters.nonfinite_streak));
+                    }
+                    continue;
+                }
+                self.counters.nonfinite_streak = 0;
+                nets::clip_grad_norm(&mut grads, &self.params, norm, self.cfg.max_grad_norm);
+                self.model = self.optim.step(lr, self.model.clone(), grads);
+                sum_pl += f64::from(policy_loss.into_scalar::<f32>());
+                sum_vl += f64::from(value_loss.into_scalar::<f32>());
+                sum_kl += kl;
+                sum_cf += clipfrac;
+                sum_gn += norm;
+                taken += 1;
+            }
+        }
+        if !nets::all_finite(&self.model) {
+            return Err(LearnerError::NonFiniteWeights);
+        }
+        let k = f64::from(taken.max(1));
+        stats.policy_loss = sum_pl / k;
+        stats.value_loss = sum_vl / k;
+        stats.approx_kl = sum_kl / f64::from(taken + u32::from(stats.kl_stopped)).max(1.0);
+        stats.clipfrac = sum_cf / f64::from(taken + u32::from(stats.kl_stopped)).max(1.0);
+        stats.grad_norm = sum_gn / k;
+        stats.minibatches = taken;
+        stats.entropy =
+            values(self.model.log_std.val()).iter().map(|ls| f64::from(ls + 0.5 + 0.5 * LN_2PI)).sum();
+        self.counters.env_steps += n as u64;
+        self.counters.updates += 1;
+        self.counters.policy_version += 1;
+        Ok(stats)
+    }
+
+    /// Normalised rows, old log-probs and values, and GAE targets, with the buffer statistics.
+    fn prepare(&self, segments: &[Segment]) -> (Rows, PpoStats) {
+        let (od, ad, ns) = (self.obs_dim, self.act_dim, self.signals.len());
+        let n: usize = segments.iter().map(Segment::steps).sum();
+        let mut raw = Vec::with_capacity(n * od);
+        let mut boot_raw = Vec::new();
+        for s in segments {
+            raw.extend_from_slice(&s.obs);
+            boot_raw.extend_from_slice(&s.truncated_obs);
+            boot_raw.extend_from_slice(&s.next_obs);
+        }
+        let mut obs = Vec::new();
+        self.normalizer.normalize_into(&raw, &mut obs);
+        let mut boot = Vec::new();
+        self.normalizer.normalize_into(&boot_raw, &mut boot);
+        let nb = boot.len() / od;
+
+        let plain = self.model.valid();
+        let base = self.device.clone().inner();
+        let x = matrix(obs.clone(), n, od, &base);
+        let mean = values(plain.mean.forward(plain.policy.forward(x.clone(), self.cfg.policy.activation)));
+        let old_values = values(plain.values.forward(plain.critic.forward(x, self.cfg.critic.activation)));
+        let boot_values = values(
+            plain
+                .values
+                .forward(plain.critic.forward(matrix(boot, nb, od, &base), self.cfg.critic.activation)),
+        );
+        let log_std = values(plain.log_std.val());
+        let mut actions = Vec::with_capacity(n * ad);
+        for s in segments {
+            actions.extend_from_slice(&s.actions);
+        }
+        let old_log_probs: Vec<f32> = actions
+            .iter()
+            .zip(&mean)
+            .enumerate()
+            .map(|(i, (a, m))| {
+                let ls = log_std[i % ad];
+                let z = (a - m) / ls.exp();
+                -0.5 * z * z - ls - 0.5 * LN_2PI
+            })
+            .collect();
+
+        let mut returns = vec![0.0f32; n * ns];
+        let mut adv_sum = vec![0.0f32; n];
+        let mut stats = PpoStats::default();
+        for (k, sig) in self.signals.iter().enumerate() {
+            let (mut start, mut boot_at) = (0usize, 0usize);
+            let (mut adv_k, mut ret_k) = (vec![0.0f32; n], vec![0.0f32; n]);
+            for s in segments {
+                let len = s.steps();
+                let rewards: Vec<f32> = (0..len).map(|t| s.rewards[t * ns + k]).collect();
+                let vals: Vec<f32> = (start..start + len).map(|t| old_values[t * ns + k]).collect();
+                let truncs = s.truncated_obs.len() / od;
+                let trunc_values: Vec<f32> =
+                    (boot_at..boot_at + truncs).map(|b| boot_values[b * ns + k]).collect();
+                let end_value = boot_values[(boot_at + truncs) * ns + k];
+                boot_at += truncs + 1;
+                let input = GaeInput {
+                    rewards: &rewards,
+                    values: &vals,
+                    flags: &s.flags,
+                    truncated_values: &trunc_values,
+                    end_value,
+                };
+                gae(
+                    &input,
+                    sig.gamma as f32,
+                    self.cfg.lambda as f32,
+                    &mut adv_k[start..start + len],
+                    &mut ret_k[start..start + len],
+                );
+                start += len;
+            }
+            let vals: Vec<f32> = (0..n).map(|t| old_values[t * ns + k]).collect();
+            stats.explained_variance.push((sig.name.clone(), explained_variance(&vals, &ret_k)));
+            stats
+                .returns
+                .push((sig.name.clone(), ret_k.iter().map(|&r| f64::from(r)).sum::<f64>() / n as f64));
+            for t in 0..n {
+                returns[t * ns + k] = ret_k[t];
+                adv_sum[t] += adv_k[t] / ns as f32;
+            }
+        }
+        // Normalised once over the whole buffer (ML-Agents).
+        let mean_a = adv_sum.iter().map(|&a| f64::from(a)).sum::<f64>() / n as f64;
+        let var_a = adv_sum.iter().map(|&a| (f64::from(a) - mean_a).powi(2)).sum::<f64>() / n as f64;
+        let std_a = var_a.sqrt() + 1e-8;
+        let advantages = adv_sum.iter().map(|&a| ((f64::from(a) - mean_a) / std_a) as f32).collect();
+        (Rows { obs, actions, old_log_probs, old_values, returns, advantages }, stats)
+    }
+
+    /// The current policy as a protocol snapshot (refused when the weights are not finite).
+    pub fn snapshot(&self) -> Result<PolicySnapshot, LearnerError> {
+        if !nets::all_finite(&self.model) {
+            return Err(LearnerError::NonFiniteWeights);
+        }
+        let m = &self.model;
+        let mut weights = Vec::new();
+        for l in m.policy.layers.iter().chain(std::iter::once(&m.mean)) {
+            nets::layer_values(l, &mut weights);
+        }
+        Ok(PolicySnapshot {
+            version: self.counters.policy_version,
+            obs_dim: self.obs_dim as u32,
+            act_dim: self.act_dim as u32,
+            hidden: self.cfg.policy.hidden.clone(),
+            activation: self.cfg.policy.activation,
+            head: Head::Gaussian,
+            obs_mean: Floats(self.normalizer.mean()),
+            obs_std: Floats(self.normalizer.std()),
+            obs_clip: self.normalizer.clip(),
+            weights: Floats(weights),
+            log_std: Floats(values(m.log_std.val())),
+        })
+    }
+
+    /// The burn forward pass of the policy mean on raw observations (normalised here), for
+    /// comparing with the snapshot's pure-Rust pass.
+    pub fn mean_actions(&self, raw_obs: &[f32]) -> Vec<f32> {
+        let n = raw_obs.len() / self.obs_dim;
+        let mut obs = Vec::new();
+        self.normalizer.normalize_into(raw_obs, &mut obs);
+        let plain = self.model.valid();
+        let x = matrix(obs, n, self.obs_dim, &self.device.clone().inner());
+        values(plain.mean.forward(plain.policy.forward(x, self.cfg.policy.activation)))
+    }
+
+    /// Everything needed to continue: weights, optimiser, normaliser, counters, RNG, config.
+    pub fn checkpoint(&self) -> Result<Checkpoint, LearnerError> {
+        if !nets::all_finite(&self.model) {
+            return Err(LearnerError::NonFiniteWeights);
+        }
+        let st = PpoState {
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            signals: self.signals.clone(),
+            normalizer: self.normalizer.clone(),
+            counters: self.counters,
+            rng: self.rng.clone(),
+        };
+        Ok(Checkpoint {
+            updates: self.counters.updates,
+            config: toml::to_string(&self.cfg).expect("config serialises"),
+            sections: vec![
+                ("model".into(), state::module_bytes(self.model.clone())?),
+                ("optimizer".into(), state::optimizer_bytes(&self.optim)?),
+                ("state".into(), state::encode(&st)),
+            ],
+        })
+    }
+
+    /// A learner continuing from `ck`. `cfg` is the run's config: its network shapes and sizes
+    /// must be the checkpoint's; schedules and other values may change.
+    pub fn resume(
+        cfg: PpoConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        signals: Vec<Signal>,
+        ck: &Checkpoint,
+    ) -> Result<Self, LearnerError> {
+        let saved: PpoConfig = toml::from_str(&ck.config)
+            .map_err(|e| CheckpointError::Section { section: "config".into(), problem: e.to_string() })?;
+        let st: PpoState = state::decode(ck.section("state")?, "state")?;
+        state::same("observation size", st.obs_dim, obs_dim)?;
+        state::same("action size", st.act_dim, act_dim)?;
+        let names = |s: &[Signal]| s.iter().map(|s| s.name.clone()).collect::<Vec<_>>().join("+");
+        state::same("reward signals", names(&st.signals), names(&signals))?;
+        state::same("policy network", format!("{:?}", saved.policy), format!("{:?}", cfg.policy))?;
+        state::same("critic network", format!("{:?}", saved.critic), format!("{:?}", cfg.critic))?;
+        let mut ppo = Self::new(cfg, obs_dim, act_dim, signals, 0)?;
+        ppo.model = state::load_module(ppo.model, ck.section("model")?)?;
+        ppo.optim = state::load_optimizer(adam(&ppo.cfg), ck.section("optimizer")?)?;
+        ppo.params = nets::float_params(&ppo.model);
+        ppo.normalizer = st.normalizer;
+        ppo.counters = st.counters;
+        ppo.rng = st.rng;
+        Ok(ppo)
+    }
+}
+
+fn adam(cfg: &PpoConfig) -> ModuleOptimizer {
+    AdamConfig::new().with_epsilon(cfg.adam_epsilon as f32).init()
+}
+
+/// 1 - Var(y - v) / Var(y); NaN when the targets do not vary.
+pub fn explained_variance(v: &[f32], y: &[f32]) -> f64 {
+    let n = y.len() as f64;
+    let mean = |x: &mut dyn Iterator<Item = f64>| x.sum::<f64>() / n;
+    let my = mean(&mut y.iter().map(|&a| f64::from(a)));
+    let vy = mean(&mut y.iter().map(|&a| (f64::from(a) - my).powi(2)));
+    let md = mean(&mut y.iter().zip(v).map(|(a, b)| f64::from(a - b)));
+    let vd = mean(&mut y.iter().zip(v).map(|(a, b)| (f64::from(a - b) - md).powi(2)));
+    if vy == 0.0 { f64::NAN } else { 1.0 - vd / vy }
+}

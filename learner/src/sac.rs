@@ -1,0 +1,445 @@
+//! Soft actor-critic: twin Q networks with Polyak-averaged targets, a tanh-squashed Gaussian
+//! actor with a state-dependent log-std and the log-det correction, automatic entropy tuning
+//! towards -|A|, uniform random actions during warm-up (CleanRL / SB3 semantics).
+
+use burn::module::{Module, Param};
+use burn::nn::Linear;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use mag_protocol::checkpoint::{Checkpoint, CheckpointError};
+use mag_protocol::floats::Floats;
+use mag_protocol::snapshot::{Head, PolicySnapshot};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::SacConfig;
+use crate::error::LearnerError;
+use crate::nets::{self, LN_2PI, Mlp, matrix, values};
+use crate::normalizer::Normalizer;
+use crate::replay::Replay;
+use crate::state;
+
+/// Keeps log(1 - tanh(u)^2) finite at saturation.
+const SQUASH_EPS: f32 = 1e-6;
+
+#[derive(Module, Debug)]
+pub struct SacActor {
+    pub body: Mlp,
+    pub mean: Linear,
+    pub log_std: Linear,
+}
+
+#[derive(Module, Debug)]
+pub struct QNet {
+    pub body: Mlp,
+    pub out: Linear,
+}
+
+#[derive(Module, Debug)]
+pub struct Critics {
+    pub q1: QNet,
+    pub q2: QNet,
+}
+
+#[derive(Module, Debug)]
+pub struct Temperature {
+    pub log_alpha: Param<Tensor<1>>,
+}
+
+impl QNet {
+    fn new(cfg: &SacConfig, inputs: usize, device: &Device) -> Self {
+        let body = Mlp::new(inputs, &cfg.critic, device);
+        let out = nets::linear(body.out_dim(), 1, cfg.critic.init, 1.0, device);
+        Self { body, out }
+    }
+
+    fn forward(&self, obs: Tensor<2>, act: Tensor<2>, cfg: &SacConfig) -> Tensor<2> {
+        self.out.forward(self.body.forward(Tensor::cat(vec![obs, act], 1), cfg.critic.activation))
+    }
+}
+
+impl Critics {
+    fn min_q(&self, obs: Tensor<2>, act: Tensor<2>, cfg: &SacConfig) -> Tensor<2> {
+        let q1 = self.q1.forward(obs.clone(), act.clone(), cfg);
+        q1.min_pair(self.q2.forward(obs, act, cfg))
+    }
+}
+
+impl SacActor {
+    /// Squashed action and its log-probability `[B, 1]` for standard-normal noise `eps`.
+    fn sample(&self, obs: Tensor<2>, eps: Tensor<2>, cfg: &SacConfig) -> (Tensor<2>, Tensor<2>) {
+        let h = self.body.forward(obs, cfg.actor.activation);
+        let mean = self.mean.forward(h.clone());
+        let (lo, hi) = (cfg.log_std_min, cfg.log_std_max);
+        let log_std =
+            self.log_std.forward(h).tanh().add_scalar(1.0).mul_scalar(0.5 * (hi - lo)).add_scalar(lo);
+        let u = mean + log_std.clone().exp() * eps.clone();
+        let a = u.tanh();
+        let gauss = eps.powi_scalar(2).mul_scalar(-0.5) - log_std - 0.5 * LN_2PI;
+        let correction = a.clone().powi_scalar(2).neg().add_scalar(1.0 + SQUASH_EPS).log();
+        (a, (gauss - correction).sum_dim(1))
+    }
+}
+
+/// What one gradient update did.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct SacStats {
+    pub q_loss: f64,
+    pub actor_loss: f64,
+    pub alpha: f64,
+    pub alpha_loss: f64,
+    /// Mean -log pi of the actor's actions.
+    pub entropy: f64,
+    pub q_mean: f64,
+    pub nonfinite_skipped: u32,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct SacCounters {
+    pub env_steps: u64,
+    pub updates: u64,
+    pub policy_version: u64,
+    pub nonfinite_skipped: u64,
+    pub nonfinite_streak: u32,
+}
+
+#[derive(Serialize, Deserialize)]
+struct SacState {
+    obs_dim: usize,
+    act_dim: usize,
+    normalizer: Normalizer,
+    replay: Replay,
+    counters: SacCounters,
+    rng: ChaCha8Rng,
+}
+
+pub struct Sac {
+    cfg: SacConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    device: Device,
+    actor: SacActor,
+    critics: Critics,
+    targets: Critics,
+    temperature: Temperature,
+    actor_optim: ModuleOptimizer,
+    q_optim: ModuleOptimizer,
+    alpha_optim: ModuleOptimizer,
+    actor_params: Vec<(burn::module::ParamId, usize)>,
+    q_params: Vec<(burn::module::ParamId, usize)>,
+    normalizer: Normalizer,
+    replay: Replay,
+    counters: SacCounters,
+    rng: ChaCha8Rng,
+}
+
+fn polyak_linear(target: &mut Linear, online: &Linear, tau: f32) {
+    let w = online.weight.val().inner();
+    target.weight = target.weight.clone().map(|t| t.mul_scalar(1.0 - tau) + w.mul_scalar(tau));
+    if let (Some(tb), Some(ob)) = (target.bias.as_mut(), online.bias.as_ref()) {
+        let b = ob.val().inner();
+        *tb = tb.clone().map(|t| t.mul_scalar(1.0 - tau) + b.mul_scalar(tau));
+    }
+}
+
+fn polyak_q(target: &mut QNet, online: &QNet, tau: f32) {
+    for (t, o) in target.body.layers.iter_mut().zip(&online.body.layers) {
+        polyak_linear(t, o, tau);
+    }
+    polyak_linear(&mut target.out, &online.out, tau);
+}
+
+impl Sac {
+    pub fn new(cfg: SacConfig, obs_dim: usize, act_dim: usize, seed: u64) -> Result<Self, LearnerError> {
+        cfg.validate("sac")?;
+        let base = Device::flex();
+        base.seed(seed);
+        let device = base.clone().autodiff();
+        let body = Mlp::new(obs_dim, &cfg.actor, &device);
+        let w = body.out_dim();
+        let actor = SacActor {
+            body,
+            mean: nets::linear(w, act_dim, cfg.actor.init, 1.0, &device),
+            log_std: nets::linear(w, act_dim, cfg.actor.init, 1.0, &device),
+        };
+        let critics = Critics {
+            q1: QNet::new(&cfg, obs_dim + act_dim, &device),
+            q2: QNet::new(&cfg, obs_dim + act_dim, &device),
+        };
+        let temperature = Temperature {
+            log_alpha: Param::from_tensor(Tensor::full([1], cfg.init_alpha.ln() as f32, &device)),
+        };
+        let adam = |eps: f64| AdamConfig::new().with_epsilon(eps as f32).init();
+        Ok(Self {
+            targets: critics.valid(),
+            actor_params: nets::float_params(&actor),
+            q_params: nets::float_params(&critics),
+            actor_optim: adam(cfg.adam_epsilon),
+            q_optim: adam(cfg.adam_epsilon),
+            alpha_optim: adam(cfg.adam_epsilon),
+            normalizer: Normalizer::new(obs_dim, cfg.obs_clip, cfg.normalize),
+            replay: Replay::new(cfg.buffer_size as usize, obs_dim, act_dim),
+            counters: SacCounters::default(),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5341_4300),
+            actor,
+            critics,
+            temperature,
+            device,
+            obs_dim,
+            act_dim,
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &SacConfig {
+        &self.cfg
+    }
+
+    pub fn counters(&self) -> SacCounters {
+        self.counters
+    }
+
+    /// True while actions should be uniform random (warm-up).
+    pub fn warming_up(&self) -> bool {
+        self.counters.env_steps < self.cfg.warmup_steps
+    }
+
+    /// Takes one transition into the replay buffer and the normaliser.
+    pub fn observe(
+        &mut self,
+        obs: &[f32],
+        action: &[f32],
+        reward: f32,
+        terminal: bool,
+        next_obs: &[f32],
+    ) -> Result<(), LearnerError> {
+        for (what, found, expected) in [
+            ("transition obs", obs.len(), self.obs_dim),
+            ("transition action", action.len(), self.act_dim),
+            ("transition next_obs", next_obs.len(), self.obs_dim),
+        ] {
+            if found != expected {
+                return Err(LearnerError::Shape { what, found, expected });
+            }
+        }
+        self.normalizer.update(obs);
+        self.replay.push(obs, action, reward, terminal, next_obs);
+        self.counters.env_steps += 1;
+        Ok(())
+    }
+
+    /// Gradient updates due after the last observed step (0 during warm-up).
+    pub fn updates_due(&self) -> u32 {
+        if self.warming_up() || self.replay.len() < self.cfg.batch_size as usize {
+            0
+        } else {
+            self.cfg.updates_per_step
+        }
+    }
+
+    fn normals(&mut self, n: usize) -> Vec<f32> {
+        (0..n).map(|_| self.rng.sample::<f32, _>(rand_distr::StandardNormal)).collect()
+    }
+
+    fn skip(&mut self, stats: &mut SacStats) -> Result<(), LearnerError> {
+        stats.nonfinite_skipped += 1;
+        self.counters.nonfinite_skipped += 1;
+        self.counters.nonfinite_streak += 1;
+        if self.counters.nonfinite_streak >= self.cfg.max_nonfinite {
+            return Err(LearnerError::NonFinite(self.counters.nonfinite_streak));
+        }
+        Ok(())
+    }
+
+    /// One gradient update of critics, actor and temperature on a uniform minibatch.
+    pub fn update(&mut self) -> Result<SacStats, LearnerError> {
+        let (bs, od, ad) = (self.cfg.batch_size as usize, self.obs_dim, self.act_dim);
+        let len = self.replay.len();
+        if len < bs {
+            return Err(LearnerError::Shape { what: "replay transitions", found: len, expected: bs });
+        }
+        let indices: Vec<usize> = (0..bs).map(|_| self.rng.random_range(0..len)).collect();
+        let eps_next = self.normals(bs * ad);
+        let eps = self.normals(bs * ad);
+        let b = self.replay.gather(&indices);
+        let (mut obs_n, mut next_n) = (Vec::new(), Vec::new());
+        self.normalizer.normalize_into(&b.obs, &mut obs_n);
+        self.normalizer.normalize_into(&b.next_obs, &mut next_n);
+        let cfg = &self.cfg;
+        let mut stats = SacStats::default();
+        let alpha = values(self.temperature.log_alpha.val())[0].exp();
+        stats.alpha = f64::from(alpha);
+
+        // Soft Bellman target from the target critics, without gradients.
+        let base = self.device.clone().inner();
+        let plain_actor = self.actor.valid();
+        let next = matrix(next_n, bs, od, &base);
+        let (a_next, logp_next) = plain_actor.sample(next.clone(), matrix(eps_next, bs, ad, &base), cfg);
+        let q_next = values(self.targets.min_q(next, a_next, cfg));
+        let logp_next = values(logp_next);
+        let y: Vec<f32> = (0..bs)
+            .map(|i| {
+                b.rewards[i] + cfg.gamma as f32 * (1.0 - b.terminals[i]) * (q_next[i] - alpha * logp_next[i])
+            })
+            .collect();
+
+        let d = &self.device;
+        let obs = matrix(obs_n, bs, od, d);
+        let act = matrix(b.actions, bs, ad, d);
+        let y = matrix(y, bs, 1, d);
+        let q1 = self.critics.q1.forward(obs.clone(), act.clone(), cfg);
+        let q2 = self.critics.q2.forward(obs.clone(), act, cfg);
+        stats.q_mean = f64::from(q1.clone().mean().into_scalar::<f32>());
+        let q_loss = (q1 - y.clone()).powi_scalar(2).mean() + (q2 - y).powi_scalar(2).mean();
+        let q_loss_v = f64::from(q_loss.clone().into_scalar::<f32>());
+        let grads = GradientsParams::from_grads(q_loss.backward(), &self.critics);
+        let norm = nets::grad_norm(&grads, &self.q_params);
+        if !q_loss_v.is_finite() || !norm.is_finite() {
+            self.skip(&mut stats)?;
+            return Ok(stats);
+        }
+        self.critics = self.q_optim.step(cfg.q_learning_rate, self.critics.clone(), grads);
+        stats.q_loss = q_loss_v;
+
+        // Actor: maximise min Q - alpha log pi through frozen critics.
+        let cfg = &self.cfg;
+        let (a_pi, logp) = self.actor.sample(obs.clone(), matrix(eps, bs, ad, d), cfg);
+        let frozen = self.critics.clone().no_grad();
+        let q_pi = frozen.min_q(obs, a_pi, cfg);
+        let actor_loss = (logp.clone().mul_scalar(alpha) - q_pi).mean();
+        let actor_loss_v = f64::from(actor_loss.clone().into_scalar::<f32>());
+        let mean_logp = f64::from(logp.mean().into_scalar::<f32>());
+        let mut grads = actor_loss.backward();
+        let grads = GradientsParams::from_module(&mut grads, &self.actor);
+        let norm = nets::grad_norm(&grads, &self.actor_params);
+        if !actor_loss_v.is_finite() || !norm.is_finite() {
+            self.skip(&mut stats)?;
+            return Ok(stats);
+        }
+        self.actor = self.actor_optim.step(cfg.learning_rate, self.actor.clone(), grads);
+        stats.actor_loss = actor_loss_v;
+        stats.entropy = -mean_logp;
+
+        if cfg.autotune {
+            let target = cfg.target_entropy_scale * ad as f64;
+            let scale = -(mean_logp + target) as f32;
+            let alpha_loss = self.temperature.log_alpha.val().mul_scalar(scale).sum();
+            stats.alpha_loss = f64::from(alpha_loss.clone().into_scalar::<f32>());
+            let grads = GradientsParams::from_grads(alpha_loss.backward(), &self.temperature);
+            self.temperature = self.alpha_optim.step(cfg.learning_rate, self.temperature.clone(), grads);
+        }
+
+        let tau = cfg.tau as f32;
+        polyak_q(&mut self.targets.q1, &self.critics.q1, tau);
+        polyak_q(&mut self.targets.q2, &self.critics.q2, tau);
+        self.counters.nonfinite_streak = 0;
+        self.counters.updates += 1;
+        self.counters.policy_version += 1;
+        Ok(stats)
+    }
+
+    /// The actor as a protocol snapshot with a squashed head: mean and log-std in one output
+    /// layer.
+    pub fn snapshot(&self) -> Result<PolicySnapshot, LearnerError> {
+        if !nets::all_finite(&self.actor) {
+            return Err(LearnerError::NonFiniteWeights);
+        }
+        let mut weights = Vec::new();
+        for l in &self.actor.body.layers {
+            nets::layer_values(l, &mut weights);
+        }
+        // Output layer [inputs][2 * act_dim]: each row is the mean row then the log-std row.
+        let (mut m, mut s) = (Vec::new(), Vec::new());
+        nets::layer_values(&self.actor.mean, &mut m);
+        nets::layer_values(&self.actor.log_std, &mut s);
+        let (ad, inputs) = (self.act_dim, self.actor.body.out_dim());
+        for r in 0..=inputs {
+            // Row `inputs` is the bias.
+            weights.extend_from_slice(&m[r * ad..(r + 1) * ad]);
+            weights.extend_from_slice(&s[r * ad..(r + 1) * ad]);
+        }
+        Ok(PolicySnapshot {
+            version: self.counters.policy_version,
+            obs_dim: self.obs_dim as u32,
+            act_dim: ad as u32,
+            hidden: self.cfg.actor.hidden.clone(),
+            activation: self.cfg.actor.activation,
+            head: Head::Squashed { log_std_min: self.cfg.log_std_min, log_std_max: self.cfg.log_std_max },
+            obs_mean: Floats(self.normalizer.mean()),
+            obs_std: Floats(self.normalizer.std()),
+            obs_clip: self.normalizer.clip(),
+            weights: Floats(weights),
+            log_std: Floats(Vec::new()),
+        })
+    }
+
+    /// The burn forward pass of the deterministic action tanh(mean) on raw observations.
+    pub fn mean_actions(&self, raw_obs: &[f32]) -> Vec<f32> {
+        let n = raw_obs.len() / self.obs_dim;
+        let mut obs = Vec::new();
+        self.normalizer.normalize_into(raw_obs, &mut obs);
+        let plain = self.actor.valid();
+        let x = matrix(obs, n, self.obs_dim, &self.device.clone().inner());
+        values(plain.mean.forward(plain.body.forward(x, self.cfg.actor.activation)).tanh())
+    }
+
+    pub fn checkpoint(&self) -> Result<Checkpoint, LearnerError> {
+        if !nets::all_finite(&self.actor) || !nets::all_finite(&self.critics) {
+            return Err(LearnerError::NonFiniteWeights);
+        }
+        let st = SacState {
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            normalizer: self.normalizer.clone(),
+            replay: self.replay.clone(),
+            counters: self.counters,
+            rng: self.rng.clone(),
+        };
+        Ok(Checkpoint {
+            updates: self.counters.updates,
+            config: toml::to_string(&self.cfg).expect("config serialises"),
+            sections: vec![
+                ("actor".into(), state::module_bytes(self.actor.clone())?),
+                ("critics".into(), state::module_bytes(self.critics.clone())?),
+                ("targets".into(), state::module_bytes(self.targets.clone())?),
+                ("temperature".into(), state::module_bytes(self.temperature.clone())?),
+                ("actor_optimizer".into(), state::optimizer_bytes(&self.actor_optim)?),
+                ("q_optimizer".into(), state::optimizer_bytes(&self.q_optim)?),
+                ("alpha_optimizer".into(), state::optimizer_bytes(&self.alpha_optim)?),
+                ("state".into(), state::encode(&st)),
+            ],
+        })
+    }
+
+    pub fn resume(
+        cfg: SacConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        ck: &Checkpoint,
+    ) -> Result<Self, LearnerError> {
+        let saved: SacConfig = toml::from_str(&ck.config)
+            .map_err(|e| CheckpointError::Section { section: "config".into(), problem: e.to_string() })?;
+        let st: SacState = state::decode(ck.section("state")?, "state")?;
+        state::same("observation size", st.obs_dim, obs_dim)?;
+        state::same("action size", st.act_dim, act_dim)?;
+        state::same("actor network", format!("{:?}", saved.actor), format!("{:?}", cfg.actor))?;
+        state::same("critic network", format!("{:?}", saved.critic), format!("{:?}", cfg.critic))?;
+        state::same("replay capacity", saved.buffer_size, cfg.buffer_size)?;
+        let mut sac = Self::new(cfg, obs_dim, act_dim, 0)?;
+        sac.actor = state::load_module(sac.actor, ck.section("actor")?)?;
+        sac.critics = state::load_module(sac.critics, ck.section("critics")?)?;
+        sac.targets = state::load_module(sac.targets, ck.section("targets")?)?;
+        sac.temperature = state::load_module(sac.temperature, ck.section("temperature")?)?;
+        sac.actor_optim = state::load_optimizer(sac.actor_optim, ck.section("actor_optimizer")?)?;
+        sac.q_optim = state::load_optimizer(sac.q_optim, ck.section("q_optimizer")?)?;
+        sac.alpha_optim = state::load_optimizer(sac.alpha_optim, ck.section("alpha_optimizer")?)?;
+        sac.actor_params = nets::float_params(&sac.actor);
+        sac.q_params = nets::float_params(&sac.critics);
+        sac.normalizer = st.normalizer;
+        sac.replay = st.replay;
+        sac.counters = st.counters;
+        sac.rng = st.rng;
+        Ok(sac)
+    }
+}

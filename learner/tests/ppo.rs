@@ -1,0 +1,191 @@
+//! PPO learner: export agrees with the protocol's forward pass, updates move the policy the
+//! right way, non-finite inputs are skipped and counted, checkpoints round-trip and refuse
+//! what does not fit.
+
+use mag_learner::config::{NetConfig, PpoConfig, RatioClip};
+use mag_learner::error::LearnerError;
+use mag_learner::ppo::{Ppo, Signal};
+use mag_learner::segment::Segment;
+use mag_protocol::message::{TERMINATED, TRUNCATED};
+use mag_protocol::snapshot::{Activation, Scratch};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const OD: usize = 5;
+const AD: usize = 2;
+
+fn cfg() -> PpoConfig {
+    PpoConfig {
+        buffer_size: 256,
+        batch_size: 64,
+        max_steps: 10_000,
+        policy: NetConfig { hidden: vec![32, 16], activation: Activation::Swish, ..NetConfig::default() },
+        critic: NetConfig { hidden: vec![32], activation: Activation::Tanh, ..NetConfig::default() },
+        ..PpoConfig::default()
+    }
+}
+
+fn extrinsic() -> Vec<Signal> {
+    vec![Signal { name: "extrinsic".into(), gamma: 0.9 }]
+}
+
+/// A segment whose reward is high when the first action is near the first observation.
+fn segment(
+    rng: &mut ChaCha8Rng,
+    steps: usize,
+    mut act: impl FnMut(&[f32], &mut ChaCha8Rng) -> [f32; AD],
+) -> Segment {
+    let mut s = Segment::default();
+    for t in 0..steps {
+        let obs: Vec<f32> = (0..OD).map(|i| rng.random_range(-2.0..2.0) * (i + 1) as f32 + 3.0).collect();
+        let a = act(&obs, rng);
+        s.rewards.push(-(a[0] - (obs[0] - 3.0) * 0.25).powi(2));
+        s.obs.extend_from_slice(&obs);
+        s.actions.extend_from_slice(&a);
+        let flags = if t % 50 == 49 {
+            TRUNCATED
+        } else if t % 37 == 36 {
+            TERMINATED
+        } else {
+            0
+        };
+        if flags == TRUNCATED {
+            s.truncated_obs.extend_from_slice(&obs);
+        }
+        s.flags.push(flags);
+    }
+    s.next_obs = vec![0.5; OD];
+    s
+}
+
+fn random_segment(rng: &mut ChaCha8Rng, steps: usize) -> Segment {
+    segment(rng, steps, |_, r| [r.random_range(-1.5..1.5), r.random_range(-1.5..1.5)])
+}
+
+#[test]
+fn exported_snapshot_computes_the_burn_forward_pass_within_1e_5() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut ppo = Ppo::new(cfg(), OD, AD, extrinsic(), 7).unwrap();
+    ppo.update(&[random_segment(&mut rng, 256)]).unwrap();
+    let snap = ppo.snapshot().unwrap();
+    snap.validate().unwrap();
+    assert_eq!(snap.version, 1);
+    let obs: Vec<f32> = (0..100 * OD).map(|_| rng.random_range(-10.0..10.0)).collect();
+    let burn = ppo.mean_actions(&obs);
+    let mut ours = vec![0.0; 100 * AD];
+    snap.mean_actions(&obs, &mut ours, &mut Scratch::default());
+    let worst = burn.iter().zip(&ours).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "largest difference {worst}");
+}
+
+#[test]
+fn updates_raise_the_reward_of_a_one_step_bandit() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut c = cfg();
+    c.learning_rate = 3e-3;
+    c.schedule = mag_learner::config::Schedule::Constant;
+    c.kl_delta = 0.0;
+    let mut ppo = Ppo::new(c, OD, AD, extrinsic(), 3).unwrap();
+    let mut noise = ChaCha8Rng::seed_from_u64(5);
+    let mut mean_reward = Vec::new();
+    for _ in 0..30 {
+        let snap = ppo.snapshot().unwrap();
+        let mut scratch = Scratch::default();
+        // Every step its own episode, so the return is the reward.
+        let mut s = segment(&mut rng, 256, |obs, _| {
+            let mut a = [0.0; AD];
+            snap.sample_action(obs, &mut a, &mut scratch, &mut noise);
+            a
+        });
+        s.flags.iter_mut().for_each(|f| *f = TERMINATED);
+        s.truncated_obs.clear();
+        mean_reward.push(s.rewards.iter().sum::<f32>() / 256.0);
+        let st = ppo.update(&[s]).unwrap();
+        assert!(st.approx_kl.is_finite() && st.clipfrac >= 0.0 && st.entropy.is_finite());
+    }
+    let first: f32 = mean_reward[..5].iter().sum::<f32>() / 5.0;
+    let last: f32 = mean_reward[25..].iter().sum::<f32>() / 5.0;
+    assert!(last > first * 0.5, "reward went from {first} to {last}");
+}
+
+#[test]
+fn the_kl_bound_stops_an_update_early() {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut c = cfg();
+    c.learning_rate = 5e-2;
+    c.epochs = 10;
+    c.kl_delta = 1e-4;
+    c.ratio_clip = RatioClip::Joint;
+    let mut ppo = Ppo::new(c, OD, AD, extrinsic(), 3).unwrap();
+    let st = ppo.update(&[random_segment(&mut rng, 256)]).unwrap();
+    assert!(st.kl_stopped, "{st:?}");
+    assert!(st.minibatches < 40, "{}", st.minibatches);
+}
+
+#[test]
+fn non_finite_rewards_skip_steps_and_stop_after_k_in_a_row() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut c = cfg();
+    c.max_nonfinite = 5;
+    let mut ppo = Ppo::new(c, OD, AD, extrinsic(), 3).unwrap();
+    let before = ppo.snapshot().unwrap();
+    let mut s = random_segment(&mut rng, 256);
+    s.rewards[10] = f32::NAN;
+    match ppo.update(&[s]) {
+        Err(LearnerError::NonFinite(5)) => {}
+        other => panic!("expected NonFinite(5), got {other:?}"),
+    }
+    assert_eq!(ppo.counters().nonfinite_skipped, 5);
+    // Nothing was applied: the weights are the ones before the bad batch, and still export.
+    assert_eq!(ppo.snapshot().unwrap().weights, before.weights);
+}
+
+#[test]
+fn misshapen_segments_are_refused_by_field() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut ppo = Ppo::new(cfg(), OD, AD, extrinsic(), 3).unwrap();
+    let mut s = random_segment(&mut rng, 128);
+    s.actions.pop();
+    let e = ppo.update(&[s]).unwrap_err().to_string();
+    assert!(e.contains("segment actions"), "{e}");
+}
+
+#[test]
+fn checkpoints_restore_the_learner_and_refuse_other_shapes() {
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let mut ppo = Ppo::new(cfg(), OD, AD, extrinsic(), 3).unwrap();
+    ppo.update(&[random_segment(&mut rng, 256)]).unwrap();
+    let ck = ppo.checkpoint().unwrap();
+    let mut back = Ppo::resume(cfg(), OD, AD, extrinsic(), &ck).unwrap();
+    assert_eq!(back.snapshot().unwrap(), ppo.snapshot().unwrap());
+    assert_eq!(back.counters(), ppo.counters());
+    // The optimiser state came back too: the next update is the same.
+    let seg = random_segment(&mut rng, 256);
+    ppo.update(std::slice::from_ref(&seg)).unwrap();
+    back.update(&[seg]).unwrap();
+    assert_eq!(back.snapshot().unwrap().weights, ppo.snapshot().unwrap().weights);
+
+    let mut wide = cfg();
+    wide.policy.hidden = vec![64, 16];
+    let e = Ppo::resume(wide, OD, AD, extrinsic(), &ck).err().unwrap().to_string();
+    assert!(e.contains("policy network"), "{e}");
+    let e = Ppo::resume(cfg(), OD + 1, AD, extrinsic(), &ck).err().unwrap().to_string();
+    assert!(e.contains("observation size is 5 in the checkpoint and 6"), "{e}");
+    let two = vec![extrinsic()[0].clone(), Signal { name: "gail".into(), gamma: 0.99 }];
+    let e = Ppo::resume(cfg(), OD, AD, two, &ck).err().unwrap().to_string();
+    assert!(e.contains("reward signals"), "{e}");
+}
+
+#[test]
+fn two_signals_train_two_value_heads() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let two = vec![extrinsic()[0].clone(), Signal { name: "gail".into(), gamma: 0.99 }];
+    let mut ppo = Ppo::new(cfg(), OD, AD, two, 3).unwrap();
+    let mut s = random_segment(&mut rng, 256);
+    let gail: Vec<f32> = (0..256).map(|t| (t % 7) as f32 * 0.1).collect();
+    s.add_signal(&gail);
+    let st = ppo.update(&[s]).unwrap();
+    let names: Vec<&str> = st.returns.iter().map(|(n, _)| n.as_str()).collect();
+    assert_eq!(names, ["extrinsic", "gail"]);
+    assert_eq!(st.explained_variance.len(), 2);
+}

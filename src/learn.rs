@@ -1,0 +1,233 @@
+//! `mag learn`: a synchronous in-process training run (no Zenoh), writing a run folder:
+//! `config.toml` (resolved), `metrics.csv`, `checkpoints/`, `policy.magpol` and `summary.json`.
+//! Started again on the same folder it resumes from the newest checkpoint.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
+use mag_actor::env::Env;
+use mag_actor::eval::{EvalSettings, Spread, evaluate};
+use mag_actor::pendulum::Pendulum;
+use mag_actor::scene::Scene;
+use mag_actor::snapshot_policy::SnapshotPolicy;
+use mag_protocol::snapshot::{PolicySnapshot, Scratch};
+use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+use serde_json::json;
+
+use crate::run_config::{Algorithm, RunConfig};
+use crate::sync_run::{SyncRun, UpdateRecord};
+
+#[derive(Args, Debug)]
+pub struct LearnArgs {
+    /// Run config (TOML); see `configs/runs/`.
+    #[arg(long)]
+    config: PathBuf,
+    /// Overrides the config's algorithm.
+    #[arg(long, value_enum)]
+    algorithm: Option<Algorithm>,
+    /// Overrides the config's scene.
+    #[arg(long)]
+    scene: Option<String>,
+    /// Overrides the config's env steps.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Overrides the config's seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Overrides the config's number of environments.
+    #[arg(long)]
+    envs: Option<u32>,
+    /// Run folder.
+    #[arg(long, default_value = "runs/learn")]
+    out: PathBuf,
+    /// Monte Carlo evaluation of the final policy: episodes (0 to skip).
+    #[arg(long, default_value_t = 10)]
+    eval_episodes: u32,
+    /// Steps per evaluation episode (AUV scenes).
+    #[arg(long, default_value_t = 2000)]
+    eval_steps: u32,
+}
+
+pub fn run(a: LearnArgs) -> anyhow::Result<()> {
+    let mut cfg = RunConfig::load(&a.config)?;
+    if let Some(v) = a.algorithm {
+        cfg.algorithm = v;
+    }
+    if let Some(v) = a.scene {
+        cfg.scene = v;
+    }
+    if let Some(v) = a.steps {
+        cfg.steps = v;
+        cfg.ppo.max_steps = v;
+    }
+    if let Some(v) = a.seed {
+        cfg.seed = v;
+    }
+    if let Some(v) = a.envs {
+        cfg.envs = v;
+    }
+    cfg.validate().context("after the command-line overrides")?;
+    let scene = Scene::load(&cfg.scene)?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let k = cfg.envs as usize;
+    let summary = match &scene {
+        Scene::Auv(sc) => {
+            let model = AuvModel::new(sc);
+            let envs = (0..k).map(|_| AuvEnv::new(model.clone(), Mode::Training)).collect();
+            let run = train(&cfg, envs, &a.out)?;
+            let mut summary = run.1;
+            if a.eval_episodes > 0 {
+                let mut policy = SnapshotPolicy::new("policy.magpol".into(), run.0, AUV_OBS_DIM, AUV_ACT_DIM)
+                    .map_err(|e| anyhow::anyhow!("{e}"))?;
+                let settings =
+                    EvalSettings { episodes: a.eval_episodes, steps: a.eval_steps, seed: cfg.seed + 1000 };
+                let (report, _) = evaluate(sc, scene.config_hash(), &mut policy, settings)?;
+                summary["evaluation"] = serde_json::to_value(&report)?;
+                println!(
+                    "evaluation: d {:.3} m, Var_d {:.3}, collisions {}, capture rate {:.2}",
+                    report.pooled.tracking.mean_distance,
+                    report.pooled.tracking.var_distance,
+                    report.pooled.tracking.collisions,
+                    report.pooled.capture_rate
+                );
+            }
+            summary
+        }
+        Scene::Pendulum(pc) => {
+            let envs = (0..k).map(|_| Pendulum::new(pc.clone())).collect();
+            let (policy, mut summary) = train(&cfg, envs, &a.out)?;
+            if a.eval_episodes > 0 {
+                let returns = deterministic_returns(
+                    &policy,
+                    Pendulum::new(pc.clone()),
+                    a.eval_episodes,
+                    cfg.seed + 1000,
+                )?;
+                let s = Spread::of(returns.iter().copied());
+                println!("evaluation: mean return {:.1} over {} episodes", s.mean, returns.len());
+                summary["evaluation"] = json!({ "episodes": returns.len(), "return": s });
+            }
+            summary
+        }
+    };
+    let path = a.out.join("summary.json");
+    std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    println!("wrote {}", path.display());
+    Ok(())
+}
+
+/// Trains to `cfg.steps`, writing metrics, checkpoints and the policy; returns the policy and
+/// the training part of the summary.
+fn train<E: Env>(
+    cfg: &RunConfig,
+    envs: Vec<E>,
+    out: &Path,
+) -> anyhow::Result<(PolicySnapshot, serde_json::Value)> {
+    std::fs::write(out.join("config.toml"), cfg.to_toml())?;
+    let mut run = SyncRun::new(cfg.clone(), envs, Some(out.join("checkpoints")))?;
+    let metrics_path = out.join("metrics.csv");
+    let resumed = run.env_steps() > 0;
+    let mut csv = std::fs::OpenOptions::new()
+        .create(true)
+        .append(resumed)
+        .write(true)
+        .truncate(!resumed)
+        .open(&metrics_path)
+        .with_context(|| format!("opening {}", metrics_path.display()))?;
+    let mut header = resumed;
+    let start = Instant::now();
+    let start_steps = run.env_steps();
+    let mut last_print = Instant::now();
+    // SAC updates every step: log one row per 1000 env steps.
+    let every = if cfg.algorithm == Algorithm::Sac { 1000 } else { 1 };
+    let mut next_log = run.env_steps() / every * every + every;
+    while run.env_steps() < cfg.steps {
+        let Some(rec) = run.step()? else { continue };
+        if run.env_steps() < next_log {
+            continue;
+        }
+        next_log += every;
+        if !header {
+            write_header(&mut csv, &rec)?;
+            header = true;
+        }
+        write_row(&mut csv, &rec)?;
+        if last_print.elapsed().as_secs_f64() > 2.0 {
+            last_print = Instant::now();
+            let rate = (run.env_steps() - start_steps) as f64 / start.elapsed().as_secs_f64();
+            let get = |n: &str| rec.metrics.iter().find(|(k, _)| k == n).map_or(f64::NAN, |(_, v)| *v);
+            eprintln!(
+                "steps {:>8} | updates {:>6} | episodes {:>5} | return {:>9.3} | capture {:>5.2} | {:>7.0} steps/s",
+                rec.env_steps,
+                rec.updates,
+                rec.episodes,
+                get("episode_return_mean"),
+                get("capture_rate"),
+                rate
+            );
+        }
+    }
+    let wall = start.elapsed().as_secs_f64();
+    run.save_checkpoint()?;
+    let policy = run.policy().clone();
+    policy.save(&out.join("policy.magpol"))?;
+    let e = run.episodes();
+    let captures = e.captures.iter().filter(|c| **c).count();
+    let summary = json!({
+        "algorithm": cfg.algorithm,
+        "scene": cfg.scene,
+        "seed": cfg.seed,
+        "env_steps": run.env_steps(),
+        "episodes": e.returns.len(),
+        "training_reward": Spread::of(e.returns.iter().copied()),
+        "training_capture_rate": if e.returns.is_empty() { 0.0 } else { captures as f64 / e.returns.len() as f64 },
+        "wall_time_s": wall,
+        "steps_per_s": (run.env_steps() - start_steps) as f64 / wall,
+        "policy_version": policy.version,
+    });
+    Ok((policy, summary))
+}
+
+fn write_header(w: &mut impl Write, r: &UpdateRecord) -> anyhow::Result<()> {
+    let names: Vec<&str> = r.metrics.iter().map(|(k, _)| k.as_str()).collect();
+    writeln!(w, "env_steps,updates,policy_version,episodes,{}", names.join(","))?;
+    Ok(())
+}
+
+fn write_row(w: &mut impl Write, r: &UpdateRecord) -> anyhow::Result<()> {
+    let vals: Vec<String> = r.metrics.iter().map(|(_, v)| format!("{v}")).collect();
+    writeln!(w, "{},{},{},{},{}", r.env_steps, r.updates, r.policy_version, r.episodes, vals.join(","))?;
+    Ok(())
+}
+
+/// Returns of the deterministic policy over `episodes` episodes.
+pub fn deterministic_returns<E: Env>(
+    policy: &PolicySnapshot,
+    mut env: E,
+    episodes: u32,
+    seed: u64,
+) -> anyhow::Result<Vec<f64>> {
+    let mut obs = vec![0.0; env.obs_dim()];
+    let mut act = vec![0.0; env.act_dim()];
+    let mut scratch = Scratch::default();
+    let mut returns = Vec::new();
+    for i in 0..episodes {
+        env.reset(mag_actor::env::episode_seed(seed, 0, u64::from(i)), &mut obs)?;
+        let mut ret = 0.0;
+        loop {
+            policy.mean_action(&obs, &mut act, &mut scratch);
+            let s = env.step(&act, &mut obs)?;
+            ret += f64::from(s.reward);
+            if s.done() {
+                break;
+            }
+        }
+        returns.push(ret);
+    }
+    Ok(returns)
+}

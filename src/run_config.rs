@@ -1,0 +1,123 @@
+//! The run config (`configs/*.toml`): which algorithm, on which scene, for how long, and every
+//! learner hyperparameter in its section. Command-line flags override the top-level values.
+
+use std::path::Path;
+
+use anyhow::Context;
+use mag_learner::config::{PpoConfig, SacConfig};
+use serde::{Deserialize, Serialize};
+
+/// The training algorithm.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Algorithm {
+    /// PPO on the extrinsic reward only.
+    Ppo,
+    /// Soft actor-critic on the extrinsic reward.
+    Sac,
+}
+
+/// One training run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// `ppo` or `sac`. Required.
+    pub algorithm: Algorithm,
+    /// Built-in scene name or scene TOML path. Default `scene1`.
+    #[serde(default = "default_scene")]
+    pub scene: String,
+    /// Env steps to train for. Default 100000 (the paper).
+    #[serde(default = "default_steps")]
+    pub steps: u64,
+    /// Run seed: weights, episodes and sampling all derive from it. Default 1.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Environments stepped together (in-process runs). Default 1.
+    #[serde(default = "default_envs")]
+    pub envs: u32,
+    /// Updates between checkpoints (SAC: thousands of updates). Default 10.
+    #[serde(default = "default_checkpoint_every")]
+    pub checkpoint_every: u64,
+    /// PPO hyperparameters; `max_steps` 0 means the run's `steps`.
+    #[serde(default)]
+    pub ppo: PpoConfig,
+    /// SAC hyperparameters.
+    #[serde(default)]
+    pub sac: SacConfig,
+}
+
+fn default_scene() -> String {
+    "scene1".into()
+}
+fn default_steps() -> u64 {
+    100_000
+}
+fn default_seed() -> u64 {
+    1
+}
+fn default_envs() -> u32 {
+    1
+}
+fn default_checkpoint_every() -> u64 {
+    10
+}
+
+impl RunConfig {
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    pub fn parse(text: &str, origin: &str) -> anyhow::Result<Self> {
+        let mut cfg: RunConfig = toml::from_str(text).with_context(|| format!("config {origin}"))?;
+        cfg.resolve();
+        cfg.validate().with_context(|| format!("config {origin}"))?;
+        Ok(cfg)
+    }
+
+    /// Fills values that default to the run's own (the schedules' length).
+    pub fn resolve(&mut self) {
+        if self.ppo.max_steps == 0 {
+            self.ppo.max_steps = self.steps;
+        }
+    }
+
+    pub fn validate(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(self.steps >= 1, "steps: must be at least 1");
+        anyhow::ensure!((1..=1024).contains(&self.envs), "envs: {} is not in 1..=1024", self.envs);
+        anyhow::ensure!(self.checkpoint_every >= 1, "checkpoint_every: must be at least 1");
+        match self.algorithm {
+            Algorithm::Ppo => self.ppo.validate("ppo")?,
+            Algorithm::Sac => self.sac.validate("sac")?,
+        }
+        Ok(())
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("run config serialises")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_config_parses() {
+        for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs")).unwrap() {
+            let path = entry.unwrap().path();
+            RunConfig::load(&path).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+        }
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_where() {
+        let e = RunConfig::parse("algorithm = \"ppo\"\n[ppo]\nbuffer = 3\n", "t.toml").unwrap_err();
+        assert!(format!("{e:#}").contains("buffer"), "{e:#}");
+        let e = RunConfig::parse("algorithm = \"ppo\"\n[ppo]\ngamma = 2.0\n", "t.toml").unwrap_err();
+        assert!(format!("{e:#}").contains("ppo.gamma") && format!("{e:#}").contains("t.toml"), "{e:#}");
+        let e = RunConfig::parse("algorithm = \"dqn\"\n", "t.toml").unwrap_err();
+        assert!(format!("{e:#}").contains("dqn"), "{e:#}");
+    }
+}
