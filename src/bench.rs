@@ -23,6 +23,12 @@ enum BenchWhat {
         #[arg(long, default_value_t = 5)]
         repeats: usize,
     },
+    /// PPO and SAC updates on burn (one thread), and the process's peak memory.
+    Learner {
+        /// Repeats; the median is reported.
+        #[arg(long, default_value_t = 5)]
+        repeats: usize,
+    },
     /// Environment steps per second on one thread: dynamics, target, current, sensor, reward
     /// and observation, with environments reset as their episodes end.
     Sim {
@@ -48,13 +54,15 @@ enum BenchWhat {
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
         BenchWhat::Protocol { repeats } => crate::bench_protocol::run(repeats),
+        BenchWhat::Learner { repeats } => crate::bench_learner::run(repeats),
         BenchWhat::Sim { scene, envs, steps, expert_steps, repeats } => {
             sim(&scene, envs, steps, expert_steps, repeats)
         }
     }
 }
 
-fn median(mut v: Vec<f64>) -> f64 {
+/// The median of repeated measurements.
+pub fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }

@@ -13,10 +13,7 @@ use mag_protocol::transport::{self, Publisher, Subscriber, TransportConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
+use crate::bench::median;
 
 fn percentile(v: &mut [f64], p: f64) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -60,7 +57,7 @@ fn chunk(steps: usize, seq: u64) -> TrajectoryChunk {
         log_probs: floats(steps),
         rewards: floats(steps),
         flags: vec![0; steps],
-        truncated_obs: Floats::default(),
+        final_obs: Floats::default(),
         next_obs: floats(AUV_OBS_DIM),
     }
 }

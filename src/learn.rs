@@ -19,7 +19,7 @@ use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use serde_json::json;
 
 use crate::run_config::{Algorithm, RunConfig};
-use crate::sync_run::{SyncRun, UpdateRecord};
+use crate::sync_run::{EpisodeWindow, SyncRun, UpdateRecord};
 
 #[derive(Args, Debug)]
 pub struct LearnArgs {
@@ -152,27 +152,23 @@ fn train<E: Env>(
             continue;
         }
         next_log += every;
+        let window = run.episode_window();
         if !header {
             write_header(&mut csv, &rec)?;
             header = true;
         }
-        write_row(&mut csv, &rec)?;
+        write_row(&mut csv, &rec, &window)?;
         if last_print.elapsed().as_secs_f64() > 2.0 {
             last_print = Instant::now();
             let rate = (run.env_steps() - start_steps) as f64 / start.elapsed().as_secs_f64();
-            let get = |n: &str| rec.metrics.iter().find(|(k, _)| k == n).map_or(f64::NAN, |(_, v)| *v);
             eprintln!(
                 "steps {:>8} | updates {:>6} | episodes {:>5} | return {:>9.3} | capture {:>5.2} | {:>7.0} steps/s",
-                rec.env_steps,
-                rec.updates,
-                rec.episodes,
-                get("episode_return_mean"),
-                get("capture_rate"),
-                rate
+                rec.env_steps, rec.updates, window.total, window.return_mean, window.capture_rate, rate
             );
         }
     }
     let wall = start.elapsed().as_secs_f64();
+    run.finish();
     run.save_checkpoint()?;
     let policy = run.policy().clone();
     policy.save(&out.join("policy.magpol"))?;
@@ -195,13 +191,27 @@ fn train<E: Env>(
 
 fn write_header(w: &mut impl Write, r: &UpdateRecord) -> anyhow::Result<()> {
     let names: Vec<&str> = r.metrics.iter().map(|(k, _)| k.as_str()).collect();
-    writeln!(w, "env_steps,updates,policy_version,episodes,{}", names.join(","))?;
+    writeln!(
+        w,
+        "env_steps,updates,policy_version,episodes,episode_return_mean,capture_rate,{}",
+        names.join(",")
+    )?;
     Ok(())
 }
 
-fn write_row(w: &mut impl Write, r: &UpdateRecord) -> anyhow::Result<()> {
+fn write_row(w: &mut impl Write, r: &UpdateRecord, e: &EpisodeWindow) -> anyhow::Result<()> {
     let vals: Vec<String> = r.metrics.iter().map(|(_, v)| format!("{v}")).collect();
-    writeln!(w, "{},{},{},{},{}", r.env_steps, r.updates, r.policy_version, r.episodes, vals.join(","))?;
+    writeln!(
+        w,
+        "{},{},{},{},{},{},{}",
+        r.env_steps,
+        r.updates,
+        r.policy_version,
+        e.total,
+        e.return_mean,
+        e.capture_rate,
+        vals.join(",")
+    )?;
     Ok(())
 }
 

@@ -2,6 +2,7 @@
 //! libraries and reports; errors become one clear message and a non-zero exit.
 
 mod bench;
+mod bench_learner;
 mod bench_protocol;
 mod demo;
 mod eval;

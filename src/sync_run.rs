@@ -76,15 +76,23 @@ impl EpisodeLog {
     }
 }
 
-/// One row of `metrics.csv`: counters, the episodes finished since the previous row, and the
-/// learner's statistics under their usual names.
+/// What an update did: counters and the learner's statistics under their usual names.
 #[derive(Debug, Clone, PartialEq)]
 pub struct UpdateRecord {
     pub env_steps: u64,
     pub updates: u64,
     pub policy_version: u64,
-    pub episodes: usize,
     pub metrics: Vec<(String, f64)>,
+}
+
+/// Episodes finished since the previous window was taken.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeWindow {
+    /// Episodes finished in all.
+    pub total: usize,
+    /// Mean return and capture rate of the new ones (NaN when there are none).
+    pub return_mean: f64,
+    pub capture_rate: f64,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -274,12 +282,15 @@ impl<E: Env> SyncRun<E> {
                     seg.obs.extend_from_slice(obs);
                     seg.actions.extend_from_slice(action);
                     seg.rewards.push(step.reward);
-                    let mut flags = 0;
-                    if step.terminated {
-                        flags |= TERMINATED;
+                    let flags = if step.terminated {
+                        TERMINATED
                     } else if step.truncated {
-                        flags |= TRUNCATED;
-                        seg.truncated_obs.extend_from_slice(self.venv.final_obs(i));
+                        TRUNCATED
+                    } else {
+                        0
+                    };
+                    if flags != 0 {
+                        seg.final_obs.extend_from_slice(self.venv.final_obs(i));
                     }
                     seg.flags.push(flags);
                 }
@@ -317,6 +328,7 @@ impl<E: Env> SyncRun<E> {
         };
         self.policy = self.learner.snapshot()?;
         let (updates, policy_version, metrics) = record;
+        let record = UpdateRecord { env_steps: self.state.env_steps, updates, policy_version, metrics };
         let every = match self.cfg.algorithm {
             Algorithm::Ppo => self.cfg.checkpoint_every,
             Algorithm::Sac => self.cfg.checkpoint_every * 1000,
@@ -324,20 +336,32 @@ impl<E: Env> SyncRun<E> {
         if updates % every == 0 {
             self.save_checkpoint()?;
         }
-        Ok(Some(self.record(updates, policy_version, metrics)))
+        Ok(Some(record))
     }
 
-    fn record(&mut self, updates: u64, policy_version: u64, mut metrics: Vec<(String, f64)>) -> UpdateRecord {
+    /// The episodes finished since the previous call (checkpointed, so a resumed run's
+    /// windows continue where they were).
+    pub fn episode_window(&mut self) -> EpisodeWindow {
         let e = &self.state.episodes;
-        let new = &e.returns[self.state.logged_episodes..];
-        let caps = &e.captures[self.state.logged_episodes..];
-        let mean = |v: &[f64]| if v.is_empty() { f64::NAN } else { v.iter().sum::<f64>() / v.len() as f64 };
-        metrics.insert(0, ("episode_return_mean".into(), mean(new)));
-        let rate: Vec<f64> = caps.iter().map(|&c| f64::from(u8::from(c))).collect();
-        metrics.insert(1, ("capture_rate".into(), mean(&rate)));
-        let episodes = e.returns.len();
-        self.state.logged_episodes = episodes;
-        UpdateRecord { env_steps: self.state.env_steps, updates, policy_version, episodes, metrics }
+        let from = self.state.logged_episodes;
+        let mean = |v: &mut dyn ExactSizeIterator<Item = f64>| {
+            let n = v.len();
+            if n == 0 { f64::NAN } else { v.sum::<f64>() / n as f64 }
+        };
+        let w = EpisodeWindow {
+            total: e.returns.len(),
+            return_mean: mean(&mut e.returns[from..].iter().copied()),
+            capture_rate: mean(&mut e.captures[from..].iter().map(|&c| f64::from(u8::from(c)))),
+        };
+        self.state.logged_episodes = w.total;
+        w
+    }
+
+    /// Ends a run: experience collected since the last PPO update is dropped (a run stops at
+    /// its step count, not at an update boundary), so that the final checkpoint can be written.
+    pub fn finish(&mut self) {
+        let k = self.segments.len();
+        self.segments = vec![Segment::default(); k];
     }
 
     /// Writes a checkpoint now (no-op without a checkpoint folder). PPO runs save only between
@@ -363,7 +387,7 @@ impl<E: Env> SyncRun<E> {
 
 /// The reward signals of a PPO run (extrinsic only until the discriminator joins).
 fn signals(cfg: &RunConfig) -> Vec<Signal> {
-    vec![Signal { name: "extrinsic".into(), gamma: cfg.ppo.gamma }]
+    vec![Signal { name: "extrinsic".into(), gamma: cfg.ppo.gamma, bootstrap_terminals: false }]
 }
 
 #[cfg(test)]

@@ -34,6 +34,10 @@ pub struct Signal {
     pub name: String,
     /// Discount of this signal.
     pub gamma: f64,
+    /// Bootstrap terminal steps from the value of their final observation, as if the episode
+    /// went on: for a reward that is never negative (GAIL) this removes the pay for not ending
+    /// episodes (termination bias, `algorithms.md`). False for the extrinsic reward.
+    pub bootstrap_terminals: bool,
 }
 
 /// Policy and critic, trained by one optimiser (ML-Agents).
@@ -188,12 +192,12 @@ impl Ppo {
 
     fn check_segment(&self, s: &Segment) -> Result<(), LearnerError> {
         let n = s.steps();
-        let truncations = s.flags.iter().filter(|f| **f & mag_protocol::message::TRUNCATED != 0).count();
+        let dones = s.flags.iter().filter(|f| **f != 0).count();
         let checks: [(&'static str, usize, usize); 5] = [
             ("segment obs", s.obs.len(), n * self.obs_dim),
             ("segment actions", s.actions.len(), n * self.act_dim),
             ("segment rewards", s.rewards.len(), n * self.signals.len()),
-            ("segment truncated_obs", s.truncated_obs.len(), truncations * self.obs_dim),
+            ("segment final_obs", s.final_obs.len(), dones * self.obs_dim),
             ("segment next_obs", s.next_obs.len(), self.obs_dim),
         ];
         for (what, found, expected) in checks {
@@ -343,7 +347,7 @@ impl Ppo {
         let mut boot_raw = Vec::new();
         for s in segments {
             raw.extend_from_slice(&s.obs);
-            boot_raw.extend_from_slice(&s.truncated_obs);
+            boot_raw.extend_from_slice(&s.final_obs);
             boot_raw.extend_from_slice(&s.next_obs);
         }
         let mut obs = Vec::new();
@@ -388,17 +392,18 @@ impl Ppo {
                 let len = s.steps();
                 let rewards: Vec<f32> = (0..len).map(|t| s.rewards[t * ns + k]).collect();
                 let vals: Vec<f32> = (start..start + len).map(|t| old_values[t * ns + k]).collect();
-                let truncs = s.truncated_obs.len() / od;
-                let trunc_values: Vec<f32> =
-                    (boot_at..boot_at + truncs).map(|b| boot_values[b * ns + k]).collect();
-                let end_value = boot_values[(boot_at + truncs) * ns + k];
-                boot_at += truncs + 1;
+                let dones = s.final_obs.len() / od;
+                let final_values: Vec<f32> =
+                    (boot_at..boot_at + dones).map(|b| boot_values[b * ns + k]).collect();
+                let end_value = boot_values[(boot_at + dones) * ns + k];
+                boot_at += dones + 1;
                 let input = GaeInput {
                     rewards: &rewards,
                     values: &vals,
                     flags: &s.flags,
-                    truncated_values: &trunc_values,
+                    final_values: &final_values,
                     end_value,
+                    bootstrap_terminals: sig.bootstrap_terminals,
                 };
                 gae(
                     &input,

@@ -14,8 +14,8 @@ pub struct Segment {
     pub rewards: Vec<f32>,
     /// Per step: [`TERMINATED`] / [`TRUNCATED`] bits.
     pub flags: Vec<u8>,
-    /// Final observation of every truncated step, in order.
-    pub truncated_obs: Vec<f32>,
+    /// Final observation of every step that ended its episode, in order.
+    pub final_obs: Vec<f32>,
     /// Observation after the last step, to bootstrap from when the episode goes on.
     pub next_obs: Vec<f32>,
 }
@@ -33,7 +33,7 @@ impl Segment {
             actions: c.actions.to_vec(),
             rewards: c.rewards.to_vec(),
             flags: c.flags.clone(),
-            truncated_obs: c.truncated_obs.to_vec(),
+            final_obs: c.final_obs.to_vec(),
             next_obs: c.next_obs.to_vec(),
         }
     }

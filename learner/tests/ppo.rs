@@ -26,7 +26,7 @@ fn cfg() -> PpoConfig {
 }
 
 fn extrinsic() -> Vec<Signal> {
-    vec![Signal { name: "extrinsic".into(), gamma: 0.9 }]
+    vec![Signal { name: "extrinsic".into(), gamma: 0.9, bootstrap_terminals: false }]
 }
 
 /// A segment whose reward is high when the first action is near the first observation.
@@ -49,8 +49,8 @@ fn segment(
         } else {
             0
         };
-        if flags == TRUNCATED {
-            s.truncated_obs.extend_from_slice(&obs);
+        if flags != 0 {
+            s.final_obs.extend_from_slice(&obs);
         }
         s.flags.push(flags);
     }
@@ -98,7 +98,7 @@ fn updates_raise_the_reward_of_a_one_step_bandit() {
             a
         });
         s.flags.iter_mut().for_each(|f| *f = TERMINATED);
-        s.truncated_obs.clear();
+        s.final_obs = s.obs.clone();
         mean_reward.push(s.rewards.iter().sum::<f32>() / 256.0);
         let st = ppo.update(&[s]).unwrap();
         assert!(st.approx_kl.is_finite() && st.clipfrac >= 0.0 && st.entropy.is_finite());
@@ -171,7 +171,8 @@ fn checkpoints_restore_the_learner_and_refuse_other_shapes() {
     assert!(e.contains("policy network"), "{e}");
     let e = Ppo::resume(cfg(), OD + 1, AD, extrinsic(), &ck).err().unwrap().to_string();
     assert!(e.contains("observation size is 5 in the checkpoint and 6"), "{e}");
-    let two = vec![extrinsic()[0].clone(), Signal { name: "gail".into(), gamma: 0.99 }];
+    let two =
+        vec![extrinsic()[0].clone(), Signal { name: "gail".into(), gamma: 0.99, bootstrap_terminals: true }];
     let e = Ppo::resume(cfg(), OD, AD, two, &ck).err().unwrap().to_string();
     assert!(e.contains("reward signals"), "{e}");
 }
@@ -179,7 +180,8 @@ fn checkpoints_restore_the_learner_and_refuse_other_shapes() {
 #[test]
 fn two_signals_train_two_value_heads() {
     let mut rng = ChaCha8Rng::seed_from_u64(7);
-    let two = vec![extrinsic()[0].clone(), Signal { name: "gail".into(), gamma: 0.99 }];
+    let two =
+        vec![extrinsic()[0].clone(), Signal { name: "gail".into(), gamma: 0.99, bootstrap_terminals: true }];
     let mut ppo = Ppo::new(cfg(), OD, AD, two, 3).unwrap();
     let mut s = random_segment(&mut rng, 256);
     let gail: Vec<f32> = (0..256).map(|t| (t % 7) as f32 * 0.1).collect();

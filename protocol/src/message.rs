@@ -43,8 +43,10 @@ pub struct TrajectoryChunk {
     pub rewards: Floats,
     /// Per step: [`TERMINATED`] and [`TRUNCATED`] bits.
     pub flags: Vec<u8>,
-    /// The final observation of every truncated step, in order, `truncations * obs_dim`.
-    pub truncated_obs: Floats,
+    /// The final observation of every step that ended its episode (terminated or truncated),
+    /// in order, `dones * obs_dim`: truncated steps bootstrap from it, and so may reward
+    /// signals that treat terminations as non-terminal.
+    pub final_obs: Floats,
     /// The observation after the last step, for bootstrapping when the episode goes on in the
     /// next chunk, `obs_dim` floats.
     pub next_obs: Floats,
@@ -102,13 +104,13 @@ impl TrajectoryChunk {
             return Err(InvalidChunk::Empty);
         }
         let (od, ad) = (obs_dim as usize, act_dim as usize);
-        let truncations = self.flags.iter().filter(|f| **f & TRUNCATED != 0).count();
+        let dones = self.flags.iter().filter(|f| **f != 0).count();
         let fields: [(&'static str, &Floats, usize); 6] = [
             ("obs", &self.obs, n * od),
             ("actions", &self.actions, n * ad),
             ("log_probs", &self.log_probs, n),
             ("rewards", &self.rewards, n),
-            ("truncated_obs", &self.truncated_obs, truncations * od),
+            ("final_obs", &self.final_obs, dones * od),
             ("next_obs", &self.next_obs, od),
         ];
         if self.flags.len() != n {

@@ -38,7 +38,7 @@ fn chunk() -> impl Strategy<Value = TrajectoryChunk> {
                 log_probs: Floats(vec![0.5; flags.len()]),
                 rewards: Floats(vec![-0.001; flags.len()]),
                 flags,
-                truncated_obs: obs,
+                final_obs: obs,
                 next_obs: Floats(vec![1.0; 23]),
             }
         })
@@ -195,7 +195,7 @@ fn validation_reports_shape_and_non_finite_values() {
         log_probs: Floats(vec![0.0; 2]),
         rewards: Floats(vec![0.0; 2]),
         flags: vec![0, TRUNCATED],
-        truncated_obs: Floats(vec![0.0; 2]),
+        final_obs: Floats(vec![0.0; 2]),
         next_obs: Floats(vec![0.0; 2]),
     };
     assert_eq!(c.validate(2, 1), Ok(()));
@@ -204,8 +204,8 @@ fn validation_reports_shape_and_non_finite_values() {
     assert_eq!(c.validate(2, 1), Err(InvalidChunk::NonFinite { field: "rewards", index: 1 }));
     assert_eq!(c.validate(2, 1).unwrap_err().reason(), "non_finite");
     c.rewards.0[1] = 0.0;
-    c.truncated_obs.0.pop();
-    assert!(matches!(c.validate(2, 1), Err(InvalidChunk::Length { field: "truncated_obs", .. })));
+    c.final_obs.0.pop();
+    assert!(matches!(c.validate(2, 1), Err(InvalidChunk::Length { field: "final_obs", .. })));
 }
 
 #[test]

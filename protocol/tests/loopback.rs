@@ -29,7 +29,7 @@ fn chunk(seq: u64) -> TrajectoryChunk {
         log_probs: Floats(vec![-1.0; 2]),
         rewards: Floats(vec![-0.001; 2]),
         flags: vec![0, 0],
-        truncated_obs: Floats(vec![]),
+        final_obs: Floats(vec![]),
         next_obs: Floats(vec![0.0; 2]),
     }
 }

@@ -1,0 +1,454 @@
+//! The GAIL discriminator D_psi of the paper's eq. (8): a logit, expert = high, trained with
+//! the binary cross-entropy of expert against policy samples plus a gradient penalty (as
+//! ML-Agents: on the gradient of the probability D at random mixes of expert and policy
+//! inputs), and the imitation reward r = -log(1 - D) * strength.
+//!
+//! The gradient penalty needs the gradient of D with respect to its input inside the graph
+//! that is differentiated again; burn has no double backward, so the input gradient of the MLP
+//! is written out as tensor operations (the chain rule through each layer) and burn
+//! differentiates that expression like any other.
+//!
+//! Observations are normalised with statistics of the expert data, fixed when the
+//! discriminator is made, so that expert and policy samples are scaled alike. Policy actions
+//! are clipped to [-1, 1], the range the environment executes, before they are seen: otherwise
+//! the unclipped Gaussian samples would give the policy away.
+
+use burn::module::Module;
+use burn::nn::Linear;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use burn::tensor::activation;
+use mag_learner::error::LearnerError;
+use mag_learner::nets::{self, Mlp, matrix, values};
+use mag_learner::normalizer::Normalizer;
+use mag_learner::state;
+use mag_protocol::checkpoint::{Checkpoint, CheckpointError};
+use mag_protocol::snapshot::Activation;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::config::GailConfig;
+use crate::expert::ExpertSet;
+
+/// ML-Agents' guard: D is scaled by (1 - EPS) inside the log, bounding the reward by -ln(EPS).
+const REWARD_EPS: f64 = 1e-7;
+
+#[derive(Module, Debug)]
+pub struct DiscNet {
+    pub body: Mlp,
+    pub out: Linear,
+}
+
+/// Derivative of the activation at the pre-activation `z`.
+fn activation_grad(z: Tensor<2>, act: Activation) -> Tensor<2> {
+    match act {
+        Activation::Tanh => z.tanh().powi_scalar(2).neg().add_scalar(1.0),
+        Activation::Relu => z.greater_elem(0.0).float(),
+        Activation::Swish => {
+            let s = activation::sigmoid(z.clone());
+            s.clone() + z * s.clone() * s.neg().add_scalar(1.0)
+        }
+    }
+}
+
+impl DiscNet {
+    fn logits(&self, x: Tensor<2>, act: Activation) -> Tensor<2> {
+        self.out.forward(self.body.forward(x, act))
+    }
+
+    /// Logits `[B, 1]` and their gradient with respect to the input `[B, inputs]`.
+    fn logits_and_input_grad(&self, x: Tensor<2>, act: Activation) -> (Tensor<2>, Tensor<2>) {
+        let mut pre = Vec::with_capacity(self.body.layers.len());
+        let mut h = x;
+        for l in &self.body.layers {
+            let z = l.forward(h);
+            h = nets::activate(z.clone(), act);
+            pre.push(z);
+        }
+        let logits = self.out.forward(h);
+        let b = logits.dims()[0];
+        let w_out = self.out.weight.val(); // [H, 1]
+        let width = w_out.dims()[0];
+        let mut g = w_out.transpose().expand([b, width]);
+        for (l, z) in self.body.layers.iter().zip(pre).rev() {
+            g = (g * activation_grad(z, act)).matmul(l.weight.val().transpose());
+        }
+        (logits, g)
+    }
+}
+
+/// Rewards for a scored batch, with the discriminator version that computed them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scored {
+    pub rewards: Vec<f32>,
+    pub version: u64,
+}
+
+/// What one training pass did, with the usual names.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct DiscStats {
+    pub disc_loss: f64,
+    pub disc_acc_expert: f64,
+    pub disc_acc_policy: f64,
+    /// Mean D (probability "expert") on the expert and on the policy samples.
+    pub d_expert_mean: f64,
+    pub d_policy_mean: f64,
+    /// Mean reward the policy samples had before this pass.
+    pub gail_reward_mean: f64,
+    pub gradient_penalty: f64,
+    pub steps: u32,
+    pub nonfinite_skipped: u32,
+}
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct DiscCounters {
+    /// Adam steps taken.
+    pub updates: u64,
+    /// Training passes done; scores carry it.
+    pub version: u64,
+    pub nonfinite_skipped: u64,
+    pub nonfinite_streak: u32,
+}
+
+#[derive(Serialize, Deserialize)]
+struct DiscState {
+    obs_dim: usize,
+    act_dim: usize,
+    normalizer: Normalizer,
+    counters: DiscCounters,
+    rng: ChaCha8Rng,
+}
+
+pub struct Discriminator {
+    cfg: GailConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    device: Device,
+    net: DiscNet,
+    optim: ModuleOptimizer,
+    params: Vec<(burn::module::ParamId, usize)>,
+    normalizer: Normalizer,
+    expert: ExpertSet,
+    counters: DiscCounters,
+    rng: ChaCha8Rng,
+}
+
+/// r = -ln(1 - D (1 - eps)) for D = sigmoid(logit), computed without cancellation:
+/// 1 - D (1 - eps) = sigmoid(-logit) + eps * sigmoid(logit).
+pub fn reward_of_logit(logit: f32) -> f64 {
+    let l = f64::from(logit);
+    let sig = |x: f64| 1.0 / (1.0 + (-x).exp());
+    -(sig(-l) + REWARD_EPS * sig(l)).ln()
+}
+
+impl Discriminator {
+    pub fn new(cfg: GailConfig, expert: ExpertSet, seed: u64) -> Result<Self, LearnerError> {
+        cfg.validate("gail")?;
+        let (od, ad) = (expert.obs_dim, expert.act_dim);
+        let base = Device::flex();
+        base.seed(seed);
+        let device = base.autodiff();
+        let inputs = od + if cfg.use_actions { ad } else { 0 };
+        let body = Mlp::new(inputs, &cfg.net, &device);
+        let out = nets::linear(body.out_dim(), 1, cfg.net.init, 1.0, &device);
+        let net = DiscNet { body, out };
+        let mut normalizer = Normalizer::new(od, cfg.obs_clip, true);
+        normalizer.update(&expert.obs);
+        Ok(Self {
+            params: nets::float_params(&net),
+            optim: AdamConfig::new().with_epsilon(cfg.adam_epsilon as f32).init(),
+            net,
+            device,
+            normalizer,
+            expert,
+            counters: DiscCounters::default(),
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x4741_494c),
+            obs_dim: od,
+            act_dim: ad,
+            cfg,
+        })
+    }
+
+    pub fn config(&self) -> &GailConfig {
+        &self.cfg
+    }
+
+    pub fn counters(&self) -> DiscCounters {
+        self.counters
+    }
+
+    fn check(&self, obs: &[f32], actions: &[f32]) -> Result<usize, LearnerError> {
+        let n = obs.len() / self.obs_dim;
+        if obs.len() != n * self.obs_dim {
+            return Err(LearnerError::Shape {
+                what: "observations",
+                found: obs.len(),
+                expected: n * self.obs_dim,
+            });
+        }
+        if actions.len() != n * self.act_dim {
+            return Err(LearnerError::Shape {
+                what: "actions",
+                found: actions.len(),
+                expected: n * self.act_dim,
+            });
+        }
+        Ok(n)
+    }
+
+    /// Network inputs for `rows` (indices into `obs`/`actions`).
+    fn inputs(&self, obs: &[f32], actions: &[f32], rows: impl Iterator<Item = usize>) -> (Vec<f32>, usize) {
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let width = od + if self.cfg.use_actions { ad } else { 0 };
+        let mut raw = Vec::new();
+        let mut acts = Vec::new();
+        for i in rows {
+            raw.extend_from_slice(&obs[i * od..(i + 1) * od]);
+            acts.extend(actions[i * ad..(i + 1) * ad].iter().map(|a| a.clamp(-1.0, 1.0)));
+        }
+        let mut norm = Vec::new();
+        self.normalizer.normalize_into(&raw, &mut norm);
+        if !self.cfg.use_actions {
+            return (norm, width);
+        }
+        let mut out = Vec::with_capacity(norm.len() / od * width);
+        for (o, a) in norm.chunks_exact(od).zip(acts.chunks_exact(ad)) {
+            out.extend_from_slice(o);
+            out.extend_from_slice(a);
+        }
+        (out, width)
+    }
+
+    fn logits_plain(&self, x: Vec<f32>, rows: usize, width: usize) -> Vec<f32> {
+        let plain = self.net.valid();
+        values(plain.logits(matrix(x, rows, width, &self.device.clone().inner()), self.cfg.net.activation))
+    }
+
+    /// Per-step GAIL rewards for a batch of policy steps, with the current discriminator.
+    pub fn score(&self, obs: &[f32], actions: &[f32]) -> Result<Scored, LearnerError> {
+        let n = self.check(obs, actions)?;
+        let (x, width) = self.inputs(obs, actions, 0..n);
+        let strength = self.cfg.strength;
+        let rewards = self
+            .logits_plain(x, n, width)
+            .into_iter()
+            .map(|l| (reward_of_logit(l) * strength) as f32)
+            .collect();
+        Ok(Scored { rewards, version: self.counters.version })
+    }
+
+    fn skip(&mut self, stats: &mut DiscStats) -> Result<(), LearnerError> {
+        stats.nonfinite_skipped += 1;
+        self.counters.nonfinite_skipped += 1;
+        self.counters.nonfinite_streak += 1;
+        if self.counters.nonfinite_streak >= self.cfg.max_nonfinite {
+            return Err(LearnerError::NonFinite(self.counters.nonfinite_streak));
+        }
+        Ok(())
+    }
+
+    /// Trains on a batch of policy steps against as many expert steps: `epochs` shuffled passes
+    /// of one Adam step per `batch_size` policy samples (or `steps_per_batch` steps).
+    pub fn train(&mut self, obs: &[f32], actions: &[f32]) -> Result<DiscStats, LearnerError> {
+        let n = self.check(obs, actions)?;
+        let bs = (self.cfg.batch_size as usize).min(n);
+        if bs == 0 {
+            return Err(LearnerError::Shape { what: "policy samples", found: 0, expected: 1 });
+        }
+        let mut stats = DiscStats {
+            gail_reward_mean: self.score(obs, actions)?.rewards.iter().map(|&r| f64::from(r)).sum::<f64>()
+                / n as f64,
+            ..DiscStats::default()
+        };
+        let steps = if self.cfg.steps_per_batch > 0 {
+            self.cfg.steps_per_batch as usize
+        } else {
+            self.cfg.epochs as usize * (n / bs)
+        };
+        let mut order: Vec<usize> = (0..n).collect();
+        let (mut sums, mut taken) = ([0.0f64; 6], 0u32);
+        for step in 0..steps {
+            let per_epoch = n / bs;
+            if step % per_epoch == 0 {
+                order.shuffle(&mut self.rng);
+            }
+            let k = step % per_epoch;
+            let policy_rows = order[k * bs..(k + 1) * bs].to_vec();
+            let expert_rows: Vec<usize> =
+                (0..bs).map(|_| self.rng.random_range(0..self.expert.len())).collect();
+            let (xp, width) = self.inputs(obs, actions, policy_rows.into_iter());
+            let (xe, _) = self.inputs(&self.expert.obs, &self.expert.actions, expert_rows.into_iter());
+            let mix: Vec<f32> = xe
+                .iter()
+                .zip(&xp)
+                .map(|(e, p)| {
+                    let a: f32 = self.rng.random();
+                    a * e + (1.0 - a) * p
+                })
+                .collect();
+            let d = &self.device;
+            let act = self.cfg.net.activation;
+            let le = self.net.logits(matrix(xe, bs, width, d), act);
+            let lp = self.net.logits(matrix(xp, bs, width, d), act);
+            // The penalty is on the gradient of D = sigmoid(logit), as ML-Agents has it.
+            let (lm, g) = self.net.logits_and_input_grad(matrix(mix, bs, width, d), act);
+            let s = activation::sigmoid(lm);
+            let g = g * (s.clone() * s.neg().add_scalar(1.0)).expand([bs, width]);
+            let norm = g.powi_scalar(2).sum_dim(1).add_scalar(1e-12).sqrt();
+            let penalty = norm.sub_scalar(1.0).powi_scalar(2).mean();
+            let bce = activation::log_sigmoid(le.clone()).mean().neg()
+                - activation::log_sigmoid(lp.clone().neg()).mean();
+            let loss = bce.clone() + penalty.clone().mul_scalar(self.cfg.gradient_penalty);
+            let loss_v = f64::from(loss.clone().into_scalar::<f32>());
+            let grads = GradientsParams::from_grads(loss.backward(), &self.net);
+            let gnorm = nets::grad_norm(&grads, &self.params);
+            if !loss_v.is_finite() || !gnorm.is_finite() {
+                self.skip(&mut stats)?;
+                continue;
+            }
+            self.counters.nonfinite_streak = 0;
+            self.net = self.optim.step(self.cfg.learning_rate, self.net.clone(), grads);
+            let (le, lp) = (values(le), values(lp));
+            let frac =
+                |v: &[f32], f: fn(f32) -> bool| v.iter().filter(|x| f(**x)).count() as f64 / v.len() as f64;
+            let mean_d = |v: &[f32]| {
+                v.iter().map(|l| 1.0 / (1.0 + (-f64::from(*l)).exp())).sum::<f64>() / v.len() as f64
+            };
+            let row = [
+                loss_v,
+                frac(&le, |l| l > 0.0),
+                frac(&lp, |l| l < 0.0),
+                mean_d(&le),
+                mean_d(&lp),
+                f64::from(penalty.into_scalar::<f32>()),
+            ];
+            for (s, v) in sums.iter_mut().zip(row) {
+                *s += v;
+            }
+            taken += 1;
+            self.counters.updates += 1;
+        }
+        if !nets::all_finite(&self.net) {
+            return Err(LearnerError::NonFiniteWeights);
+        }
+        let k = f64::from(taken.max(1));
+        stats.disc_loss = sums[0] / k;
+        stats.disc_acc_expert = sums[1] / k;
+        stats.disc_acc_policy = sums[2] / k;
+        stats.d_expert_mean = sums[3] / k;
+        stats.d_policy_mean = sums[4] / k;
+        stats.gradient_penalty = sums[5] / k;
+        stats.steps = taken;
+        self.counters.version += 1;
+        Ok(stats)
+    }
+
+    /// Accuracy of the current discriminator on all expert samples and on `obs`/`actions`.
+    pub fn accuracy(&self, obs: &[f32], actions: &[f32]) -> Result<(f64, f64), LearnerError> {
+        let n = self.check(obs, actions)?;
+        let (xp, width) = self.inputs(obs, actions, 0..n);
+        let ne = self.expert.len();
+        let (xe, _) = self.inputs(&self.expert.obs, &self.expert.actions, 0..ne);
+        let le = self.logits_plain(xe, ne, width);
+        let lp = self.logits_plain(xp, n, width);
+        let acc_e = le.iter().filter(|l| **l > 0.0).count() as f64 / ne as f64;
+        let acc_p = lp.iter().filter(|l| **l < 0.0).count() as f64 / n as f64;
+        Ok((acc_e, acc_p))
+    }
+
+    pub fn checkpoint(&self) -> Result<Checkpoint, LearnerError> {
+        if !nets::all_finite(&self.net) {
+            return Err(LearnerError::NonFiniteWeights);
+        }
+        let st = DiscState {
+            obs_dim: self.obs_dim,
+            act_dim: self.act_dim,
+            normalizer: self.normalizer.clone(),
+            counters: self.counters,
+            rng: self.rng.clone(),
+        };
+        Ok(Checkpoint {
+            updates: self.counters.version,
+            config: toml::to_string(&self.cfg).expect("config serialises"),
+            sections: vec![
+                ("net".into(), state::module_bytes(self.net.clone())?),
+                ("optimizer".into(), state::optimizer_bytes(&self.optim)?),
+                ("state".into(), state::encode(&st)),
+            ],
+        })
+    }
+
+    /// A discriminator continuing from `ck`, with the run's expert data and config (whose
+    /// network must be the checkpoint's).
+    pub fn resume(cfg: GailConfig, expert: ExpertSet, ck: &Checkpoint) -> Result<Self, LearnerError> {
+        let saved: GailConfig = toml::from_str(&ck.config)
+            .map_err(|e| CheckpointError::Section { section: "config".into(), problem: e.to_string() })?;
+        let st: DiscState = state::decode(ck.section("state")?, "state")?;
+        state::same("observation size", st.obs_dim, expert.obs_dim)?;
+        state::same("action size", st.act_dim, expert.act_dim)?;
+        state::same("discriminator network", format!("{:?}", saved.net), format!("{:?}", cfg.net))?;
+        state::same("use_actions", saved.use_actions, cfg.use_actions)?;
+        let mut d = Self::new(cfg, expert, 0)?;
+        d.net = state::load_module(d.net, ck.section("net")?)?;
+        d.optim = state::load_optimizer(d.optim, ck.section("optimizer")?)?;
+        d.params = nets::float_params(&d.net);
+        d.normalizer = st.normalizer;
+        d.counters = st.counters;
+        d.rng = st.rng;
+        Ok(d)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::GailConfig;
+    use mag_learner::config::NetConfig;
+
+    #[test]
+    fn reward_grows_with_d_and_stays_finite_at_the_ends() {
+        let logits: Vec<f32> = (-400..=400).map(|i| i as f32 * 0.25).collect();
+        let r: Vec<f64> = logits.iter().map(|&l| reward_of_logit(l)).collect();
+        assert!(r.iter().all(|v| v.is_finite() && *v >= 0.0));
+        assert!(r.windows(2).all(|w| w[1] >= w[0]), "monotone in D");
+        assert!(r[0] < 1e-30 + 1e-7 * 2.0, "D -> 0 gives 0: {}", r[0]);
+        assert!((r[r.len() - 1] - (-(1e-7f64).ln())).abs() < 1e-3, "D -> 1 is bounded by -ln(eps)");
+        assert!(reward_of_logit(f32::MAX).is_finite() && reward_of_logit(f32::MIN).is_finite());
+        assert!((reward_of_logit(0.0) - 2f64.ln()).abs() < 1e-6, "D = 1/2 gives ln 2");
+    }
+
+    #[test]
+    fn the_handwritten_input_gradient_matches_finite_differences() {
+        for act in [Activation::Tanh, Activation::Swish, Activation::Relu] {
+            let cfg = GailConfig {
+                net: NetConfig { hidden: vec![8, 6], activation: act, ..NetConfig::default() },
+                use_actions: true,
+                ..GailConfig::default()
+            };
+            let expert = ExpertSet {
+                obs_dim: 3,
+                act_dim: 1,
+                obs: vec![0.0, 1.0, 2.0, 1.0, 0.0, -1.0],
+                actions: vec![0.5, -0.5],
+            };
+            let d = Discriminator::new(cfg, expert, 1).unwrap();
+            let plain = d.net.valid();
+            let dev = Device::flex();
+            let x = vec![0.3f32, -0.7, 1.1, 0.2];
+            let (_, g) = plain.logits_and_input_grad(matrix(x.clone(), 1, 4, &dev), act);
+            let g = values(g);
+            for i in 0..4 {
+                let h = 1e-3;
+                let at = |delta: f32| {
+                    let mut y = x.clone();
+                    y[i] += delta;
+                    values(plain.logits(matrix(y, 1, 4, &dev), act))[0]
+                };
+                let fd = (at(h) - at(-h)) / (2.0 * h);
+                assert!((fd - g[i]).abs() < 2e-3, "{act:?} input {i}: {fd} vs {}", g[i]);
+            }
+        }
+    }
+}

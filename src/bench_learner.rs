@@ -1,0 +1,106 @@
+//! `mag bench learner`: the cost of the learners' updates at the sizes, and peak memory.
+
+use std::time::Instant;
+
+use mag_learner::config::{NetConfig, PpoConfig, SacConfig};
+use mag_learner::ppo::{Ppo, Signal};
+use mag_learner::sac::Sac;
+use mag_learner::segment::Segment;
+use mag_protocol::message::TRUNCATED;
+use mag_protocol::snapshot::Activation;
+use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::bench::median;
+
+/// Random AUV-sized experience: `steps` in episodes of 1000.
+fn segment(rng: &mut ChaCha8Rng, steps: usize) -> Segment {
+    let mut s = Segment::default();
+    for t in 0..steps {
+        s.obs.extend((0..AUV_OBS_DIM).map(|_| rng.random_range(-3.0f32..3.0)));
+        s.actions.extend((0..AUV_ACT_DIM).map(|_| rng.random_range(-1.5f32..1.5)));
+        s.rewards.push(-0.001);
+        let truncated = t % 1000 == 999;
+        s.flags.push(if truncated { TRUNCATED } else { 0 });
+        if truncated {
+            s.final_obs.extend((0..AUV_OBS_DIM).map(|_| rng.random_range(-3.0f32..3.0)));
+        }
+    }
+    s.next_obs = vec![0.0; AUV_OBS_DIM];
+    s
+}
+
+/// Peak resident memory of this process (MB), from /proc.
+fn peak_rss_mb() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+pub fn run(repeats: usize) -> anyhow::Result<()> {
+    anyhow::ensure!(repeats > 0, "--repeats must be at least 1");
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let net = NetConfig { hidden: vec![128, 128], activation: Activation::Swish, ..NetConfig::default() };
+    // The KL bound is off so that every update does all 3 x 32 minibatches.
+    let ppo_cfg = PpoConfig {
+        buffer_size: 2048,
+        batch_size: 64,
+        epochs: 3,
+        max_steps: 1_000_000,
+        kl_delta: 0.0,
+        policy: net.clone(),
+        critic: net,
+        ..PpoConfig::default()
+    };
+    let signals = vec![
+        Signal { name: "extrinsic".into(), gamma: 0.9, bootstrap_terminals: false },
+        Signal { name: "gail".into(), gamma: 0.99, bootstrap_terminals: true },
+    ];
+    let mut ppo_times = Vec::new();
+    for r in 0..repeats {
+        let mut ppo = Ppo::new(ppo_cfg.clone(), AUV_OBS_DIM, AUV_ACT_DIM, signals.clone(), r as u64)?;
+        let mut seg = segment(&mut rng, 2048);
+        let gail: Vec<f32> = (0..2048).map(|t| (t % 13) as f32 * 0.05).collect();
+        seg.add_signal(&gail);
+        let t0 = Instant::now();
+        let st = ppo.update(std::slice::from_ref(&seg))?;
+        ppo_times.push(t0.elapsed().as_secs_f64());
+        anyhow::ensure!(st.minibatches == 96, "expected 96 minibatches, did {}", st.minibatches);
+    }
+
+    let sac_cfg = SacConfig { warmup_steps: 0, ..SacConfig::default() };
+    let updates = 200;
+    let mut sac_rates = Vec::new();
+    for r in 0..repeats {
+        let mut sac = Sac::new(sac_cfg.clone(), AUV_OBS_DIM, AUV_ACT_DIM, r as u64)?;
+        let seg = segment(&mut rng, 2048);
+        for t in 0..2048 {
+            let o = &seg.obs[t * AUV_OBS_DIM..(t + 1) * AUV_OBS_DIM];
+            let a = &seg.actions[t * AUV_ACT_DIM..(t + 1) * AUV_ACT_DIM];
+            sac.observe(o, a, -0.001, false, o)?;
+        }
+        sac.update()?; // first-use allocations out of the timing
+        let t0 = Instant::now();
+        for _ in 0..updates {
+            sac.update()?;
+        }
+        sac_rates.push(f64::from(updates) / t0.elapsed().as_secs_f64());
+    }
+    println!("bench learner: burn 0.22.1 Flex, one thread, {repeats} repeats, medians");
+    println!(
+        "  PPO update, buffer 2048, minibatch 64, 3 epochs, 2 x 128, two value heads: {:>8.3} s (target <= 0.3)",
+        median(ppo_times)
+    );
+    println!(
+        "  SAC, batch 128, 2 x 256, twin Q + targets + actor + temperature:        {:>8.0} updates/s (target >= 200)",
+        median(sac_rates)
+    );
+    if let Some(mb) = peak_rss_mb() {
+        println!(
+            "  peak resident memory of this process:                                   {mb:>8.0} MB (target < 200)"
+        );
+    }
+    Ok(())
+}
