@@ -23,7 +23,8 @@ enum BenchWhat {
         #[arg(long, default_value_t = 5)]
         repeats: usize,
     },
-    /// PPO and SAC updates on burn (one thread), and the process's peak memory.
+    /// PPO and SAC updates and GAIL scoring and training on burn (one thread), and the
+    /// process's peak memory.
     Learner {
         /// Repeats; the median is reported.
         #[arg(long, default_value_t = 5)]

@@ -1,7 +1,11 @@
-//! `mag bench learner`: the cost of the learners' updates at the sizes, and peak memory.
+//! `mag bench learner`: the cost of the learners' updates and of the discriminator's scoring
+//! and training at the issues' sizes, and peak memory.
 
 use std::time::Instant;
 
+use mag_discriminator::config::GailConfig;
+use mag_discriminator::expert::ExpertSet;
+use mag_discriminator::gail::Discriminator;
 use mag_learner::config::{NetConfig, PpoConfig, SacConfig};
 use mag_learner::ppo::{Ppo, Signal};
 use mag_learner::sac::Sac;
@@ -88,6 +92,30 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
         }
         sac_rates.push(f64::from(updates) / t0.elapsed().as_secs_f64());
     }
+    // Discriminator: 2 x 128 swish on observation and action, ML-Agents schedule.
+    let expert_seg = segment(&mut rng, 4096);
+    let expert = ExpertSet {
+        obs_dim: AUV_OBS_DIM,
+        act_dim: AUV_ACT_DIM,
+        obs: expert_seg.obs.clone(),
+        actions: expert_seg.actions.clone(),
+    };
+    let (mut score_times, mut train_times) = (Vec::new(), Vec::new());
+    for r in 0..repeats {
+        let gail = GailConfig { use_actions: true, ..GailConfig::default() };
+        let mut d = Discriminator::new(gail, expert.clone(), r as u64)?;
+        let seg = segment(&mut rng, 2048);
+        d.score(&seg.obs, &seg.actions)?;
+        let t0 = Instant::now();
+        for _ in 0..20 {
+            d.score(&seg.obs, &seg.actions)?;
+        }
+        score_times.push(t0.elapsed().as_secs_f64() / 20.0);
+        let t0 = Instant::now();
+        let st = d.train(&seg.obs, &seg.actions)?;
+        train_times.push(t0.elapsed().as_secs_f64());
+        anyhow::ensure!(st.steps == 96, "expected 96 discriminator steps, did {}", st.steps);
+    }
     println!("bench learner: burn 0.22.1 Flex, one thread, {repeats} repeats, medians");
     println!(
         "  PPO update, buffer 2048, minibatch 64, 3 epochs, 2 x 128, two value heads: {:>8.3} s (target <= 0.3)",
@@ -96,6 +124,14 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
     println!(
         "  SAC, batch 128, 2 x 256, twin Q + targets + actor + temperature:        {:>8.0} updates/s (target >= 200)",
         median(sac_rates)
+    );
+    println!(
+        "  GAIL scoring of 2048 steps, 2 x 128 on observation + action:             {:>8.2} ms (target <= 5)",
+        median(score_times) * 1e3
+    );
+    println!(
+        "  GAIL training pass, 96 steps of 64 policy + 64 expert, gradient penalty:  {:>8.3} s (target <= 0.2)",
+        median(train_times)
     );
     if let Some(mb) = peak_rss_mb() {
         println!(

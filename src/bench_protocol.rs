@@ -49,6 +49,8 @@ fn chunk(steps: usize, seq: u64) -> TrajectoryChunk {
         incarnation: 1,
         env: 0,
         seq,
+        first_step: 0,
+        first_episode: 0,
         policy_version: 1,
         obs_dim: AUV_OBS_DIM as u32,
         act_dim: AUV_ACT_DIM as u32,

@@ -9,6 +9,10 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Args;
 use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
+use mag_actor::config::SceneConfig;
+use mag_actor::expert::{Expert, ExpertConfig};
+use mag_actor::rollout::record;
+use mag_discriminator::expert::ExpertSet;
 use mag_actor::env::Env;
 use mag_actor::eval::{EvalSettings, Spread, evaluate};
 use mag_actor::pendulum::Pendulum;
@@ -78,7 +82,8 @@ pub fn run(a: LearnArgs) -> anyhow::Result<()> {
         Scene::Auv(sc) => {
             let model = AuvModel::new(sc);
             let envs = (0..k).map(|_| AuvEnv::new(model.clone(), Mode::Training)).collect();
-            let run = train(&cfg, envs, &a.out)?;
+            let expert = if cfg.algorithm.uses_gail() { Some(expert_set(&cfg, &scene, sc, &a.out)?) } else { None };
+            let run = train(&cfg, envs, expert, &a.out)?;
             let mut summary = run.1;
             if a.eval_episodes > 0 {
                 let mut policy = SnapshotPolicy::new("policy.magpol".into(), run.0, AUV_OBS_DIM, AUV_ACT_DIM)
@@ -99,7 +104,8 @@ pub fn run(a: LearnArgs) -> anyhow::Result<()> {
         }
         Scene::Pendulum(pc) => {
             let envs = (0..k).map(|_| Pendulum::new(pc.clone())).collect();
-            let (policy, mut summary) = train(&cfg, envs, &a.out)?;
+            anyhow::ensure!(!cfg.algorithm.uses_gail(), "pendulum has no expert: use ppo or sac");
+            let (policy, mut summary) = train(&cfg, envs, None, &a.out)?;
             if a.eval_episodes > 0 {
                 let returns = deterministic_returns(
                     &policy,
@@ -126,10 +132,11 @@ pub fn run(a: LearnArgs) -> anyhow::Result<()> {
 fn train<E: Env>(
     cfg: &RunConfig,
     envs: Vec<E>,
+    expert: Option<ExpertSet>,
     out: &Path,
 ) -> anyhow::Result<(PolicySnapshot, serde_json::Value)> {
     std::fs::write(out.join("config.toml"), cfg.to_toml())?;
-    let mut run = SyncRun::new(cfg.clone(), envs, Some(out.join("checkpoints")))?;
+    let mut run = SyncRun::new(cfg.clone(), envs, expert, Some(out.join("checkpoints")))?;
     let metrics_path = out.join("metrics.csv");
     let resumed = run.env_steps() > 0;
     let mut csv = std::fs::OpenOptions::new()
@@ -213,6 +220,23 @@ fn write_row(w: &mut impl Write, r: &UpdateRecord, e: &EpisodeWindow) -> anyhow:
         vals.join(",")
     )?;
     Ok(())
+}
+
+/// The run's expert data: its demonstration files, or expert episodes recorded into the run
+/// folder (once; a resumed run reads the same file).
+pub fn expert_set(cfg: &RunConfig, scene: &Scene, sc: &SceneConfig, out: &Path) -> anyhow::Result<ExpertSet> {
+    let mut paths = cfg.demos.clone();
+    if paths.is_empty() {
+        let path = out.join("expert.magdemo");
+        if !path.exists() {
+            let mut expert = Expert::new(sc, ExpertConfig::default());
+            let demos = record(sc, scene.config_hash(), &mut expert, cfg.demo_episodes, cfg.seed ^ 0xde70)?;
+            demos.write(&path)?;
+            eprintln!("recorded {} expert steps ({} episodes) into {}", demos.len(), cfg.demo_episodes, path.display());
+        }
+        paths.push(path);
+    }
+    Ok(ExpertSet::load(&paths, AUV_OBS_DIM, AUV_ACT_DIM, scene.config_hash())?)
 }
 
 /// Returns of the deterministic policy over `episodes` episodes.

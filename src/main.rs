@@ -11,6 +11,7 @@ mod learn;
 mod plot;
 mod policy;
 mod run_config;
+mod runtime;
 mod sync_run;
 
 use clap::{Parser, Subcommand};
@@ -33,6 +34,18 @@ enum Command {
     Inspect(inspect::InspectArgs),
     /// Train in one process, synchronously (no Zenoh): reproducible, resumable.
     Learn(learn::LearnArgs),
+    /// Train with actor, learner and discriminator processes on one machine (embedded Zenoh).
+    Train(runtime::train::TrainArgs),
+    /// An actor process: environments acting with the current policy.
+    Actor(runtime::actor::ActorArgs),
+    /// The learner process: PPO or SAC updates, policy broadcast, checkpoints.
+    Learner(runtime::learner::LearnerArgs),
+    /// The discriminator process: GAIL scoring and training.
+    Discriminator(runtime::discriminator::DiscriminatorArgs),
+    /// A Zenoh router for runs across hosts.
+    Router(runtime::router::RouterArgs),
+    /// Live table of a run's metrics.
+    Monitor(runtime::monitor::MonitorArgs),
     /// Measure throughput.
     Bench(bench::BenchArgs),
     /// Print a scene's resolved config, every field explicit.
@@ -40,6 +53,11 @@ enum Command {
         /// Built-in scene name or path to a scene TOML file.
         scene: String,
     },
+}
+
+/// Runs an async subcommand on a multi-thread runtime (Zenoh needs one).
+fn block_on(f: impl std::future::Future<Output = anyhow::Result<()>>) -> anyhow::Result<()> {
+    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?.block_on(f)
 }
 
 fn main() -> std::process::ExitCode {
@@ -56,6 +74,12 @@ fn main() -> std::process::ExitCode {
         Command::Eval(a) => eval::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Learn(a) => learn::run(a),
+        Command::Train(a) => block_on(runtime::train::run(a)),
+        Command::Actor(a) => block_on(runtime::actor::run(a)),
+        Command::Learner(a) => block_on(runtime::learner::run(a)),
+        Command::Discriminator(a) => block_on(runtime::discriminator::run(a)),
+        Command::Router(a) => block_on(runtime::router::run(a)),
+        Command::Monitor(a) => block_on(runtime::monitor::run(a)),
         Command::Bench(a) => bench::run(a),
         Command::Scene { scene } => {
             mag_actor::scene::Scene::load(&scene).map(|s| print!("{}", s.to_toml())).map_err(Into::into)

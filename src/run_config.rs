@@ -1,9 +1,10 @@
 //! The run config (`configs/*.toml`): which algorithm, on which scene, for how long, and every
 //! learner hyperparameter in its section. Command-line flags override the top-level values.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use mag_discriminator::config::GailConfig;
 use mag_learner::config::{PpoConfig, SacConfig};
 use serde::{Deserialize, Serialize};
 
@@ -15,13 +16,29 @@ pub enum Algorithm {
     Ppo,
     /// Soft actor-critic on the extrinsic reward.
     Sac,
+    /// PPO on the extrinsic reward plus the GAIL reward, one environment (the paper's GAIL).
+    Gail,
+    /// GAIL with many vehicles sharing one policy and one discriminator (the paper's MAG).
+    Mag,
+}
+
+impl Algorithm {
+    /// Trained by the PPO learner.
+    pub fn on_policy(self) -> bool {
+        self != Algorithm::Sac
+    }
+
+    /// Needs the discriminator and expert demonstrations.
+    pub fn uses_gail(self) -> bool {
+        matches!(self, Algorithm::Gail | Algorithm::Mag)
+    }
 }
 
 /// One training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunConfig {
-    /// `ppo` or `sac`. Required.
+    /// `ppo`, `sac`, `gail` or `mag`. Required.
     pub algorithm: Algorithm,
     /// Built-in scene name or scene TOML path. Default `scene1`.
     #[serde(default = "default_scene")]
@@ -32,15 +49,28 @@ pub struct RunConfig {
     /// Run seed: weights, episodes and sampling all derive from it. Default 1.
     #[serde(default = "default_seed")]
     pub seed: u64,
+    /// Actor processes of `mag train` (each with one environment). Default 1.
+    #[serde(default = "default_envs")]
+    pub actors: u32,
     /// Environments stepped together (in-process runs). Default 1.
     #[serde(default = "default_envs")]
     pub envs: u32,
     /// Updates between checkpoints (SAC: thousands of updates). Default 10.
     #[serde(default = "default_checkpoint_every")]
     pub checkpoint_every: u64,
-    /// PPO hyperparameters; `max_steps` 0 means the run's `steps`.
+    /// Demonstration files (`mag demo`) for `gail` and `mag`. Empty: `demo_episodes` expert
+    /// episodes are recorded into the run folder when the run starts. Default empty.
+    #[serde(default)]
+    pub demos: Vec<PathBuf>,
+    /// Expert episodes recorded when `demos` is empty. Default 20.
+    #[serde(default = "default_demo_episodes")]
+    pub demo_episodes: u32,
+    /// PPO hyperparameters (`ppo`, `gail`, `mag`); `max_steps` 0 means the run's `steps`.
     #[serde(default)]
     pub ppo: PpoConfig,
+    /// Discriminator hyperparameters (`gail`, `mag`).
+    #[serde(default)]
+    pub gail: GailConfig,
     /// SAC hyperparameters.
     #[serde(default)]
     pub sac: SacConfig,
@@ -60,6 +90,9 @@ fn default_envs() -> u32 {
 }
 fn default_checkpoint_every() -> u64 {
     10
+}
+fn default_demo_episodes() -> u32 {
+    20
 }
 
 impl RunConfig {
@@ -86,10 +119,16 @@ impl RunConfig {
     pub fn validate(&self) -> anyhow::Result<()> {
         anyhow::ensure!(self.steps >= 1, "steps: must be at least 1");
         anyhow::ensure!((1..=1024).contains(&self.envs), "envs: {} is not in 1..=1024", self.envs);
+        anyhow::ensure!((1..=256).contains(&self.actors), "actors: {} is not in 1..=256", self.actors);
         anyhow::ensure!(self.checkpoint_every >= 1, "checkpoint_every: must be at least 1");
-        match self.algorithm {
-            Algorithm::Ppo => self.ppo.validate("ppo")?,
-            Algorithm::Sac => self.sac.validate("sac")?,
+        if self.algorithm.on_policy() {
+            self.ppo.validate("ppo")?;
+        } else {
+            self.sac.validate("sac")?;
+        }
+        if self.algorithm.uses_gail() {
+            self.gail.validate("gail")?;
+            anyhow::ensure!(self.demo_episodes >= 1 || !self.demos.is_empty(), "demo_episodes: must be at least 1");
         }
         Ok(())
     }

@@ -11,10 +11,13 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use mag_actor::env::{Env, VecEnv};
+use mag_discriminator::config::TerminationRemedy;
+use mag_discriminator::expert::ExpertSet;
+use mag_discriminator::gail::{DiscStats, Discriminator};
 use mag_learner::ppo::{Ppo, PpoStats, Signal};
 use mag_learner::sac::{Sac, SacStats};
 use mag_learner::segment::Segment;
-use mag_protocol::checkpoint::{CheckpointDir, CheckpointKind};
+use mag_protocol::checkpoint::{Checkpoint, CheckpointDir, CheckpointKind};
 use mag_protocol::message::{TERMINATED, TRUNCATED};
 use mag_protocol::snapshot::{PolicySnapshot, Scratch};
 use rand::{Rng, SeedableRng};
@@ -25,6 +28,9 @@ use crate::run_config::{Algorithm, RunConfig};
 
 /// Checkpoints kept in a run folder.
 const KEEP: usize = 2;
+/// Prefix of the discriminator's sections inside a run checkpoint (saved with the learner, so
+/// that both resume from the same update).
+const DISC_PREFIX: &str = "disc/";
 
 pub enum Learner {
     Ppo(Box<Ppo>),
@@ -108,6 +114,7 @@ pub struct SyncRun<E: Env> {
     cfg: RunConfig,
     venv: VecEnv<E>,
     learner: Learner,
+    disc: Option<Discriminator>,
     policy: PolicySnapshot,
     scratch: Scratch,
     raw: Vec<f32>,
@@ -142,6 +149,30 @@ fn ppo_stats(s: &PpoStats) -> Vec<(String, f64)> {
     m
 }
 
+fn disc_stats(s: &DiscStats) -> Vec<(String, f64)> {
+    vec![
+        ("disc_loss".to_string(), s.disc_loss),
+        ("disc_acc_expert".into(), s.disc_acc_expert),
+        ("disc_acc_policy".into(), s.disc_acc_policy),
+        ("d_expert_mean".into(), s.d_expert_mean),
+        ("d_policy_mean".into(), s.d_policy_mean),
+        ("gail_reward_mean".into(), s.gail_reward_mean),
+        ("gradient_penalty".into(), s.gradient_penalty),
+    ]
+}
+
+/// The discriminator's sections of a run checkpoint, as a checkpoint of its own.
+fn disc_checkpoint(ck: &Checkpoint) -> anyhow::Result<Checkpoint> {
+    let config = String::from_utf8(ck.section(&format!("{DISC_PREFIX}config"))?.to_vec())
+        .context("checkpoint section 'disc/config'")?;
+    let sections = ck
+        .sections
+        .iter()
+        .filter_map(|(n, b)| n.strip_prefix(DISC_PREFIX).map(|n| (n.to_owned(), b.clone())))
+        .collect();
+    Ok(Checkpoint { updates: ck.updates, config, sections })
+}
+
 fn sac_stats(s: &SacStats) -> Vec<(String, f64)> {
     vec![
         ("q_loss".to_string(), s.q_loss),
@@ -156,32 +187,44 @@ fn sac_stats(s: &SacStats) -> Vec<(String, f64)> {
 
 impl<E: Env> SyncRun<E> {
     /// A run over `envs` (fresh, reset inside), resumed from the newest checkpoint in
-    /// `checkpoint_dir` when there is one.
-    pub fn new(cfg: RunConfig, envs: Vec<E>, checkpoint_dir: Option<PathBuf>) -> anyhow::Result<Self> {
+    /// `checkpoint_dir` when there is one. `expert` is required by the GAIL algorithms.
+    pub fn new(
+        cfg: RunConfig,
+        envs: Vec<E>,
+        expert: Option<ExpertSet>,
+        checkpoint_dir: Option<PathBuf>,
+    ) -> anyhow::Result<Self> {
+        anyhow::ensure!(
+            !cfg.algorithm.uses_gail() || expert.is_some(),
+            "algorithm {:?} needs expert demonstrations",
+            cfg.algorithm
+        );
         let k = envs.len();
         anyhow::ensure!(k >= 1, "a run needs at least one environment");
         let (od, ad) = (envs[0].obs_dim(), envs[0].act_dim());
-        let kind = match cfg.algorithm {
-            Algorithm::Ppo => CheckpointKind::Ppo,
-            Algorithm::Sac => CheckpointKind::Sac,
-        };
+        let kind = if cfg.algorithm.on_policy() { CheckpointKind::Ppo } else { CheckpointKind::Sac };
         let checkpoints = checkpoint_dir.map(|d| CheckpointDir::new(d, kind, KEEP));
         let loaded = match &checkpoints {
             Some(dir) => dir.load_latest()?,
             None => None,
         };
-        let (learner, venv, state) = match loaded {
+        let (learner, disc, venv, state) = match loaded {
             Some(l) => {
                 for s in &l.skipped {
                     tracing::warn!("skipped a damaged checkpoint: {s}");
                 }
                 tracing::info!("resuming from {}", l.path.display());
                 let ck = l.checkpoint;
-                let learner = match cfg.algorithm {
-                    Algorithm::Ppo => {
-                        Learner::Ppo(Box::new(Ppo::resume(cfg.ppo.clone(), od, ad, signals(&cfg), &ck)?))
+                let learner = if cfg.algorithm.on_policy() {
+                    Learner::Ppo(Box::new(Ppo::resume(cfg.ppo.clone(), od, ad, signals(&cfg), &ck)?))
+                } else {
+                    Learner::Sac(Box::new(Sac::resume(cfg.sac.clone(), od, ad, &ck)?))
+                };
+                let disc = match expert {
+                    Some(e) if cfg.algorithm.uses_gail() => {
+                        Some(Discriminator::resume(cfg.gail.clone(), e, &disc_checkpoint(&ck)?)?)
                     }
-                    Algorithm::Sac => Learner::Sac(Box::new(Sac::resume(cfg.sac.clone(), od, ad, &ck)?)),
+                    _ => None,
                 };
                 let state: RunState =
                     bincode::serde::decode_from_slice(ck.section("run")?, bincode::config::standard())
@@ -195,14 +238,19 @@ impl<E: Env> SyncRun<E> {
                 let positions: Vec<(u64, &[f32])> =
                     state.positions.iter().map(|(e, a)| (*e, a.as_slice())).collect();
                 let venv = VecEnv::resume(envs, cfg.seed, &positions)?;
-                (learner, venv, state)
+                (learner, disc, venv, state)
             }
             None => {
-                let learner = match cfg.algorithm {
-                    Algorithm::Ppo => {
-                        Learner::Ppo(Box::new(Ppo::new(cfg.ppo.clone(), od, ad, signals(&cfg), cfg.seed)?))
+                let learner = if cfg.algorithm.on_policy() {
+                    Learner::Ppo(Box::new(Ppo::new(cfg.ppo.clone(), od, ad, signals(&cfg), cfg.seed)?))
+                } else {
+                    Learner::Sac(Box::new(Sac::new(cfg.sac.clone(), od, ad, cfg.seed)?))
+                };
+                let disc = match expert {
+                    Some(e) if cfg.algorithm.uses_gail() => {
+                        Some(Discriminator::new(cfg.gail.clone(), e, cfg.seed ^ 0xd15c)?)
                     }
-                    Algorithm::Sac => Learner::Sac(Box::new(Sac::new(cfg.sac.clone(), od, ad, cfg.seed)?)),
+                    _ => None,
                 };
                 let state = RunState {
                     rng: ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x4143_5400),
@@ -211,7 +259,7 @@ impl<E: Env> SyncRun<E> {
                     env_steps: 0,
                     logged_episodes: 0,
                 };
-                (learner, VecEnv::new(envs, cfg.seed)?, state)
+                (learner, disc, VecEnv::new(envs, cfg.seed)?, state)
             }
         };
         let policy = learner.snapshot()?;
@@ -223,6 +271,7 @@ impl<E: Env> SyncRun<E> {
             scratch: Scratch::default(),
             policy,
             learner,
+            disc,
             venv,
             state,
             checkpoints,
@@ -309,9 +358,28 @@ impl<E: Env> SyncRun<E> {
                 for (i, s) in segs.iter_mut().enumerate() {
                     s.next_obs = self.venv.obs()[i * od..(i + 1) * od].to_vec();
                 }
+                let mut disc_metrics = Vec::new();
+                if let Some(disc) = &mut self.disc {
+                    // Scored by the current discriminator, then the discriminator trains on
+                    // the same policy samples (ML-Agents' order).
+                    let (obs, actions): (Vec<f32>, Vec<f32>) = (
+                        segs.iter().flat_map(|s| s.obs.iter().copied()).collect(),
+                        segs.iter().flat_map(|s| s.actions.iter().copied()).collect(),
+                    );
+                    let scored = disc.score(&obs, &actions)?;
+                    let mut at = 0;
+                    for s in &mut segs {
+                        let n = s.steps();
+                        s.add_signal(&scored.rewards[at..at + n]);
+                        at += n;
+                    }
+                    disc_metrics = disc_stats(&disc.train(&obs, &actions)?);
+                }
                 let stats = ppo.update(&segs)?;
                 let c = ppo.counters();
-                (c.updates, c.policy_version, ppo_stats(&stats))
+                let mut metrics = ppo_stats(&stats);
+                metrics.extend(disc_metrics);
+                (c.updates, c.policy_version, metrics)
             }
             Learner::Sac(sac) => {
                 let due = sac.updates_due();
@@ -330,8 +398,8 @@ impl<E: Env> SyncRun<E> {
         let (updates, policy_version, metrics) = record;
         let record = UpdateRecord { env_steps: self.state.env_steps, updates, policy_version, metrics };
         let every = match self.cfg.algorithm {
-            Algorithm::Ppo => self.cfg.checkpoint_every,
             Algorithm::Sac => self.cfg.checkpoint_every * 1000,
+            _ => self.cfg.checkpoint_every,
         };
         if updates % every == 0 {
             self.save_checkpoint()?;
@@ -375,6 +443,11 @@ impl<E: Env> SyncRun<E> {
             Learner::Ppo(p) => p.checkpoint()?,
             Learner::Sac(s) => s.checkpoint()?,
         };
+        if let Some(disc) = &self.disc {
+            let d = disc.checkpoint()?;
+            ck.sections.push((format!("{DISC_PREFIX}config"), d.config.into_bytes()));
+            ck.sections.extend(d.sections.into_iter().map(|(n, b)| (format!("{DISC_PREFIX}{n}"), b)));
+        }
         ck.sections.push((
             "run".into(),
             bincode::serde::encode_to_vec(&self.state, bincode::config::standard())
@@ -385,9 +458,17 @@ impl<E: Env> SyncRun<E> {
     }
 }
 
-/// The reward signals of a PPO run (extrinsic only until the discriminator joins).
+/// The reward signals of a PPO run: the extrinsic reward, and GAIL's when it is used.
 fn signals(cfg: &RunConfig) -> Vec<Signal> {
-    vec![Signal { name: "extrinsic".into(), gamma: cfg.ppo.gamma, bootstrap_terminals: false }]
+    let mut s = vec![Signal { name: "extrinsic".into(), gamma: cfg.ppo.gamma, bootstrap_terminals: false }];
+    if cfg.algorithm.uses_gail() {
+        s.push(Signal {
+            name: "gail".into(),
+            gamma: cfg.gail.gamma,
+            bootstrap_terminals: cfg.gail.termination_remedy == TerminationRemedy::BootstrapTerminals,
+        });
+    }
+    s
 }
 
 #[cfg(test)]
@@ -427,18 +508,18 @@ mod tests {
 
     #[test]
     fn a_resumed_ppo_run_reaches_exactly_the_weights_of_the_uninterrupted_one() {
-        let mut straight = SyncRun::new(small_ppo(), pendulums(1), None).unwrap();
+        let mut straight = SyncRun::new(small_ppo(), pendulums(1), None, None).unwrap();
         run_updates(&mut straight, 6);
 
         let dir = tmp("resume");
-        let mut first = SyncRun::new(small_ppo(), pendulums(1), Some(dir.clone())).unwrap();
+        let mut first = SyncRun::new(small_ppo(), pendulums(1), None, Some(dir.clone())).unwrap();
         run_updates(&mut first, 3); // checkpoint_every = 3: saved after update 3
         // Work after the checkpoint is lost with the "crash".
         for _ in 0..50 {
             first.step().unwrap();
         }
         drop(first);
-        let mut resumed = SyncRun::new(small_ppo(), pendulums(1), Some(dir.clone())).unwrap();
+        let mut resumed = SyncRun::new(small_ppo(), pendulums(1), None, Some(dir.clone())).unwrap();
         assert_eq!(resumed.learner.updates(), 3);
         run_updates(&mut resumed, 6);
         assert_eq!(resumed.policy().weights, straight.policy().weights);
@@ -451,11 +532,11 @@ mod tests {
     #[test]
     fn a_checkpoint_of_another_network_shape_is_refused_by_name() {
         let dir = tmp("shape");
-        let mut run = SyncRun::new(small_ppo(), pendulums(1), Some(dir.clone())).unwrap();
+        let mut run = SyncRun::new(small_ppo(), pendulums(1), None, Some(dir.clone())).unwrap();
         run_updates(&mut run, 3);
         let mut other = small_ppo();
         other.ppo.policy.hidden = vec![32, 32];
-        let e = SyncRun::new(other, pendulums(1), Some(dir.clone())).err().unwrap();
+        let e = SyncRun::new(other, pendulums(1), None, Some(dir.clone())).err().unwrap();
         let text = format!("{e:#}");
         assert!(text.contains("policy network") && text.contains("32"), "{text}");
         std::fs::remove_dir_all(&dir).unwrap();
@@ -471,14 +552,14 @@ mod tests {
         cfg.sac.critic = cfg.sac.actor.clone();
         cfg.checkpoint_every = 1; // every 1000 env steps; saved explicitly below
         let dir = tmp("sac");
-        let mut run = SyncRun::new(cfg.clone(), pendulums(1), Some(dir.clone())).unwrap();
+        let mut run = SyncRun::new(cfg.clone(), pendulums(1), None, Some(dir.clone())).unwrap();
         while run.env_steps() < 300 {
             run.step().unwrap();
         }
         assert_eq!(run.learner.updates(), 201);
         run.save_checkpoint().unwrap();
         let weights = run.policy().weights.clone();
-        let resumed = SyncRun::new(cfg, pendulums(1), Some(dir.clone())).unwrap();
+        let resumed = SyncRun::new(cfg, pendulums(1), None, Some(dir.clone())).unwrap();
         assert_eq!(resumed.env_steps(), 300);
         assert_eq!(resumed.policy().weights, weights);
         std::fs::remove_dir_all(&dir).unwrap();

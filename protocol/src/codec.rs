@@ -40,6 +40,7 @@ pub enum Kind {
     ScoreReply = 6,
     Control = 7,
     PolicySnapshot = 8,
+    Credit = 9,
 }
 
 /// A message type and its kind.

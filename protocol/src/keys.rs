@@ -84,6 +84,11 @@ impl RunKeys {
         format!("{}/traj/*", self.prefix)
     }
 
+    /// Credits for one actor's trajectory streams.
+    pub fn credit(&self, actor: u32) -> String {
+        format!("{}/credit/{actor}", self.prefix)
+    }
+
     /// Policy updates.
     pub fn policy(&self) -> String {
         format!("{}/policy", self.prefix)

@@ -29,6 +29,10 @@ pub struct TrajectoryChunk {
     pub env: u32,
     /// Chunk number within (incarnation, env), from 0.
     pub seq: u64,
+    /// Steps and finished episodes of this (incarnation, env) stream before this chunk, so a
+    /// receiver knows exactly how much a sequence gap lost.
+    pub first_step: u64,
+    pub first_episode: u64,
     /// Version of the policy that chose every action of the chunk.
     pub policy_version: u64,
     pub obs_dim: u32,
@@ -202,6 +206,18 @@ impl Hello {
     }
 }
 
+/// The learner's permission for an actor's environment stream to send chunks up to (not
+/// including) `until_seq`: the application window that bounds what is in flight (Zenoh's Block
+/// congestion control alone would let a stalled learner stall a router).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Credit {
+    pub run: String,
+    pub actor: u32,
+    pub incarnation: u64,
+    pub env: u32,
+    pub until_seq: u64,
+}
+
 /// Control of a whole run.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub enum Control {
@@ -226,4 +242,5 @@ kinds! {
     Hello => Hello,
     Rejection => Rejection,
     Control => Control,
+    Credit => Credit,
 }

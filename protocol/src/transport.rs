@@ -14,7 +14,7 @@ use std::marker::PhantomData;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use zenoh::Session;
+pub use zenoh::Session;
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};
 use zenoh::liveliness::LivelinessToken;
 use zenoh::qos::CongestionControl;
@@ -190,6 +190,55 @@ impl<M: Message> Publisher<M> {
     }
 }
 
+/// Publishes JSON documents (metrics) without the envelope, so that any Zenoh client in any
+/// language can read them. Drop congestion control: a metrics sample that cannot be sent now
+/// is superseded by the next one and must never stall the process.
+pub struct JsonPublisher {
+    inner: zenoh::pubsub::Publisher<'static>,
+    key: String,
+}
+
+impl JsonPublisher {
+    pub async fn declare(session: &Session, key: String) -> Result<Self, TransportError> {
+        let inner = session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Drop)
+            .await
+            .map_err(|e| TransportError::Declare { what: "publisher", key: key.clone(), message: e.to_string() })?;
+        Ok(Self { inner, key })
+    }
+
+    pub async fn put<T: serde::Serialize>(&self, value: &T) -> Result<(), TransportError> {
+        let bytes = serde_json::to_vec(value)
+            .map_err(|e| TransportError::Send { key: self.key.clone(), message: e.to_string() })?;
+        self.inner.put(bytes).await.map_err(|e| TransportError::Send { key: self.key.clone(), message: e.to_string() })
+    }
+}
+
+/// Receives JSON documents from a key expression through a FIFO of fixed capacity.
+pub struct JsonSubscriber {
+    inner: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
+    key: String,
+}
+
+impl JsonSubscriber {
+    pub async fn declare(session: &Session, key: String, capacity: usize) -> Result<Self, TransportError> {
+        let inner =
+            session.declare_subscriber(key.clone()).with(FifoChannel::new(capacity.max(1))).await.map_err(
+                |e| TransportError::Declare { what: "subscriber", key: key.clone(), message: e.to_string() },
+            )?;
+        Ok(Self { inner, key })
+    }
+
+    /// The next document and its key; a document that is not JSON is an `Err` with the reason.
+    pub async fn recv(&self) -> Result<(String, Result<serde_json::Value, String>), TransportError> {
+        let sample =
+            self.inner.recv_async().await.map_err(|_| TransportError::Closed { key: self.key.clone() })?;
+        let value = serde_json::from_slice(&sample.payload().to_bytes()).map_err(|e| e.to_string());
+        Ok((sample.key_expr().as_str().to_owned(), value))
+    }
+}
+
 /// A message as received: where it came from and whether it decoded.
 #[derive(Debug)]
 pub struct Received<M> {
@@ -226,6 +275,11 @@ impl<M: Message> Subscriber<M> {
         let sample =
             self.inner.recv_async().await.map_err(|_| TransportError::Closed { key: self.key.clone() })?;
         Ok(self.decode(&sample))
+    }
+
+    /// A message that is already waiting, if any.
+    pub fn try_recv(&self) -> Option<Received<M>> {
+        self.inner.try_recv().ok().flatten().map(|sample| self.decode(&sample))
     }
 
     fn decode(&self, sample: &Sample) -> Received<M> {

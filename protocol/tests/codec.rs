@@ -187,6 +187,8 @@ fn validation_reports_shape_and_non_finite_values() {
         incarnation: 1,
         env: 0,
         seq: 0,
+        first_step: 0,
+        first_episode: 0,
         policy_version: 3,
         obs_dim: 2,
         act_dim: 1,

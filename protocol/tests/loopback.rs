@@ -21,6 +21,8 @@ fn chunk(seq: u64) -> TrajectoryChunk {
         incarnation: 42,
         env: 0,
         seq,
+        first_step: 0,
+        first_episode: 0,
         policy_version: 3,
         obs_dim: 2,
         act_dim: 1,

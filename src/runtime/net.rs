@@ -1,0 +1,74 @@
+//! What every runtime process shares: Zenoh endpoint arguments, the run's keys, and the
+//! shutdown signal (Ctrl-C, SIGTERM, or a Control::Stop on the run's control key).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::Args;
+use mag_protocol::keys::RunKeys;
+use mag_protocol::transport::{Mode, TransportConfig};
+use tokio::sync::watch;
+
+/// Zenoh session flags of every process.
+#[derive(Args, Debug, Clone)]
+pub struct NetArgs {
+    /// Run id: every key of the run lives under `mag/<run>/`.
+    #[arg(long, default_value = "default")]
+    pub run: String,
+    /// Endpoint to connect to, e.g. `tcp/10.0.0.1:7447` (repeatable).
+    #[arg(long)]
+    pub connect: Vec<String>,
+    /// Endpoint to listen on, e.g. `tcp/0.0.0.0:7447` (repeatable).
+    #[arg(long)]
+    pub listen: Vec<String>,
+    /// `peer` (default) or `client` (through a router only).
+    #[arg(long, default_value = "peer")]
+    pub mode: String,
+    /// A Zenoh JSON5 config file, applied before the flags above.
+    #[arg(long)]
+    pub zenoh_config: Option<PathBuf>,
+}
+
+impl NetArgs {
+    pub fn transport(&self) -> anyhow::Result<TransportConfig> {
+        let mode = match self.mode.as_str() {
+            "peer" => Mode::Peer,
+            "client" => Mode::Client,
+            other => anyhow::bail!("--mode '{other}': use peer or client (`mag router` runs a router)"),
+        };
+        Ok(TransportConfig {
+            mode,
+            listen: self.listen.clone(),
+            connect: self.connect.clone(),
+            multicast_scouting: false,
+            config_file: self.zenoh_config.clone(),
+        })
+    }
+
+    pub fn keys(&self) -> anyhow::Result<RunKeys> {
+        RunKeys::new(&self.run).map_err(|e| anyhow::anyhow!("--run: {e}"))
+    }
+}
+
+/// How long a session close may take before the process gives up on it.
+pub const CLOSE_TIMEOUT: Duration = Duration::from_secs(3);
+
+/// A shutdown signal every task can wait on; set by Ctrl-C or SIGTERM.
+pub fn shutdown_signal() -> watch::Receiver<bool> {
+    let (tx, rx) = watch::channel(false);
+    tokio::spawn(async move {
+        let mut term = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = async { match term.as_mut() { Some(t) => { t.recv().await; } None => std::future::pending().await } } => {}
+        }
+        let _ = tx.send(true);
+    });
+    rx
+}
+
+/// A random id for this process start.
+pub fn incarnation() -> u64 {
+    use rand::Rng;
+    rand::rng().random()
+}
