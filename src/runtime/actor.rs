@@ -260,7 +260,9 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
         // Swap in the newest policy that arrived.
         while let Some(r) = policies.try_recv() {
             match r.message {
-                Ok(u) if u.run == run && u.snapshot.validate().is_ok() && u.snapshot.version > policy.version => {
+                // A restarted learner resumes from its checkpoint, maybe behind what we hold: the
+                // learner's newest word wins.
+                Ok(u) if u.run == run && u.snapshot.validate().is_ok() && u.snapshot.version != policy.version => {
                     policy = u.snapshot;
                 }
                 Ok(_) => {}

@@ -44,6 +44,9 @@ pub struct TrainArgs {
     /// Run id (keys live under `mag/<run>/`); default: the run folder's name.
     #[arg(long)]
     pub run: Option<String>,
+    /// Loopback port the learner listens on (0: a free one).
+    #[arg(long, default_value_t = 0)]
+    pub port: u16,
     /// Monte Carlo evaluation of the final policy: episodes (0 to skip).
     #[arg(long, default_value_t = 10)]
     pub eval_episodes: u32,
@@ -147,7 +150,7 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     let run_id = a.run.clone().unwrap_or_else(|| {
         out.file_name().map_or("train".into(), |n| n.to_string_lossy().chars().filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_').collect())
     });
-    let port = free_port()?;
+    let port = if a.port == 0 { free_port()? } else { a.port };
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let s = |v: &str| v.to_owned();
     let common = |extra: &[String]| -> Vec<String> {

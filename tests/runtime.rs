@@ -1,0 +1,225 @@
+//! The distributed runtime end to end, with real processes on loopback: `mag train` finishes
+//! and its books balance; a killed actor or learner is started again and the run completes;
+//! garbage on the trajectory key is dropped and counted.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("mag-rt-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A MAG run config for tests: the paper's MAG settings, checkpoints every 2 updates.
+fn config(dir: &Path, steps: u64) -> PathBuf {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs/mag-scene1.toml"))
+        .unwrap()
+        .replace("steps = 100000", &format!("steps = {steps}"))
+        .replace("demo_episodes = 20", "demo_episodes = 4\ncheckpoint_every = 2");
+    let path = dir.join("mag-test.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn train(cfg: &Path, out: &Path, actors: u32, extra: &[&str]) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args(["train", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--actors", &actors.to_string(), "--eval-episodes", "1", "--eval-steps", "200"])
+        .args(extra)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("mag train starts")
+}
+
+fn finish(child: Child, limit: Duration) -> String {
+    let t = Instant::now();
+    let pid = child.id();
+    let waiter = std::thread::spawn(move || child.wait_with_output().unwrap());
+    while !waiter.is_finished() {
+        if t.elapsed() > limit {
+            // SAFETY: kill(2) on our child.
+            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+            panic!("mag train did not finish within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let o = waiter.join().unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "mag train failed:\n{text}");
+    text
+}
+
+fn summary(out: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The pid of the process whose command line has all of `parts`.
+fn find_process(parts: &[&str]) -> Option<i32> {
+    for entry in std::fs::read_dir("/proc").ok()? {
+        let entry = entry.ok()?;
+        let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else { continue };
+        let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else { continue };
+        let args: Vec<String> = cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+        if parts.iter().all(|p| args.iter().any(|a| a == p)) {
+            return Some(pid);
+        }
+    }
+    None
+}
+
+/// Waits until the run's metrics.csv has at least `rows` data rows.
+fn wait_for_updates(out: &Path, rows: usize, limit: Duration) {
+    let t = Instant::now();
+    loop {
+        let n = std::fs::read_to_string(out.join("metrics.csv")).map(|t| t.lines().count().saturating_sub(1)).unwrap_or(0);
+        if n >= rows {
+            return;
+        }
+        assert!(t.elapsed() < limit, "only {n} updates after {limit:?}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn assert_balanced(s: &serde_json::Value) {
+    let a = &s["accounting"];
+    assert_eq!(a["balanced"], serde_json::json!(true), "books do not balance: {a:#}");
+    assert!(a["accounting"]["consumed"]["steps"].as_u64().unwrap() > 0, "{a:#}");
+}
+
+#[test]
+fn mag_train_with_four_actors_finishes_with_a_growing_policy_and_balanced_books() {
+    let dir = scratch("four");
+    let cfg = config(&dir, 20_000);
+    let out = dir.join("run");
+    let log = finish(train(&cfg, &out, 4, &[]), Duration::from_secs(180));
+    let s = summary(&out);
+    assert!(s["env_steps"].as_u64().unwrap() >= 20_000, "{s:#}");
+    assert_eq!(s["finished"], serde_json::json!(true));
+    // 2048-step buffers: at least 9 updates for 20 000 steps, one policy version each.
+    assert!(s["policy_version"].as_u64().unwrap() >= 9, "{s:#}");
+    assert!(s["evaluation"]["pooled"].is_object(), "{s:#}");
+    assert_balanced(&s);
+    // Every actor's own count of what it published equals what the learner booked.
+    let mut published = 0;
+    for i in 0..4 {
+        let r: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join(format!("actors/actor-{i}.json"))).unwrap()).unwrap();
+        published += r["published_steps"].as_u64().unwrap();
+    }
+    assert_eq!(published, s["accounting"]["accounting"]["published"]["steps"].as_u64().unwrap(), "{log}");
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    assert!(csv.lines().next().unwrap().contains("approx_kl") && csv.contains("gail_reward_mean"));
+}
+
+#[test]
+fn a_killed_actor_is_restarted_with_current_weights_and_the_books_still_balance() {
+    let dir = scratch("kill-actor");
+    let cfg = config(&dir, 60_000);
+    let out = dir.join("run");
+    let run = "killactor";
+    let child = train(&cfg, &out, 3, &["--run", run]);
+    wait_for_updates(&out, 3, Duration::from_secs(120));
+    let pid = find_process(&["actor", "--run", run, "1"]).expect("actor 1 is running");
+    // SAFETY: kill(2) on a process this test started (through mag train).
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    finish(child, Duration::from_secs(240));
+    let s = summary(&out);
+    assert_eq!(s["finished"], serde_json::json!(true));
+    assert!(s["restarts"]["actors"].as_u64().unwrap() >= 1, "{s:#}");
+    assert_balanced(&s);
+    // The restarted actor fetched the current policy before acting: it did not start at 0.
+    let log = std::fs::read_to_string(out.join("logs/actor-1.log")).unwrap();
+    let versions: Vec<u64> = log
+        .lines()
+        .filter_map(|l| l.split("starts with policy version ").nth(1))
+        .map(|v| v.trim().parse().unwrap())
+        .collect();
+    assert_eq!(versions.len(), 2, "{log}");
+    assert!(versions[1] >= 3, "restarted with version {}", versions[1]);
+}
+
+#[test]
+fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() {
+    let dir = scratch("kill-learner");
+    let cfg = config(&dir, 60_000);
+    let out = dir.join("run");
+    let run = "killlearner";
+    let child = train(&cfg, &out, 2, &["--run", run]);
+    wait_for_updates(&out, 5, Duration::from_secs(120));
+    let pid = find_process(&["learner", "--run", run]).expect("the learner is running");
+    // SAFETY: as above.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    finish(child, Duration::from_secs(240));
+    let s = summary(&out);
+    assert_eq!(s["finished"], serde_json::json!(true));
+    assert_eq!(s["restarts"]["learner"], serde_json::json!(1), "{s:#}");
+    let log = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
+    assert!(log.contains("learner resumes from"), "{log}");
+    // Versions in metrics.csv never go back past the checkpoint and end at the total update count.
+    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+    let versions: Vec<u64> = csv.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
+    let last = *versions.last().unwrap();
+    assert!(last >= 29, "60 000 steps in 2048-step buffers are 29 updates, the last version is {last}");
+    assert_eq!(s["policy_version"].as_u64().unwrap(), last);
+    assert_balanced(&s);
+}
+
+#[test]
+fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_the_run_goes_on() {
+    use mag_protocol::floats::Floats;
+    use mag_protocol::message::TrajectoryChunk;
+    use mag_protocol::transport::{self, Publisher, TransportConfig};
+
+    let dir = scratch("garbage");
+    let cfg = config(&dir, 30_000);
+    let out = dir.join("run");
+    let run = "garbage";
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let child = train(&cfg, &out, 2, &["--run", run, "--port", &port.to_string()]);
+    wait_for_updates(&out, 1, Duration::from_secs(120));
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let tc = TransportConfig { connect: vec![format!("tcp/127.0.0.1:{port}")], ..TransportConfig::default() };
+        let session = transport::open(&tc).await.unwrap();
+        let keys = mag_protocol::keys::RunKeys::new(run).unwrap();
+        let p = Publisher::<TrajectoryChunk>::declare(&session, keys.trajectory(77)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        for i in 0..5u8 {
+            p.put_bytes(vec![i; 40]).await.unwrap();
+        }
+        let nan = TrajectoryChunk {
+            run: run.into(),
+            actor: 77,
+            incarnation: 1,
+            env: 0,
+            seq: 0,
+            first_step: 0,
+            first_episode: 0,
+            policy_version: 0,
+            obs_dim: 23,
+            act_dim: 2,
+            obs: Floats(vec![f32::NAN; 23]),
+            actions: Floats(vec![0.0; 2]),
+            log_probs: Floats(vec![0.0]),
+            rewards: Floats(vec![0.0]),
+            flags: vec![0],
+            final_obs: Floats(vec![]),
+            next_obs: Floats(vec![0.0; 23]),
+        };
+        p.put(&nan).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        transport::close(session, Duration::from_secs(3)).await.unwrap();
+    });
+    finish(child, Duration::from_secs(240));
+    let s = summary(&out);
+    assert_eq!(s["finished"], serde_json::json!(true));
+    let a = &s["accounting"]["accounting"];
+    let undecodable: u64 = a["undecodable"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+    assert_eq!(undecodable, 5, "{a:#}");
+    assert_eq!(a["invalid"]["non_finite"]["chunks"], serde_json::json!(1), "{a:#}");
+    assert_balanced(&s);
+}
