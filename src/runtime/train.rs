@@ -245,6 +245,10 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         }
         for p in actors.iter_mut().chain(disc.iter_mut()) {
             if let Some(st) = p.ended() {
+                if st.success() {
+                    // A clean exit: it was told to stop (the learner finished).
+                    continue;
+                }
                 p.restarts += 1;
                 anyhow::ensure!(p.restarts <= 20, "{} failed {} times; see {}", p.name, p.restarts, p.log.display());
                 eprintln!("mag train: {} ended ({st}); restarting it", p.name);
