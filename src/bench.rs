@@ -30,6 +30,16 @@ enum BenchWhat {
         #[arg(long, default_value_t = 5)]
         repeats: usize,
     },
+    /// The distributed runtime: sampling throughput with 1, 2, 4 and 8 actor processes with
+    /// and without training, and the wall time of 100 000-step PPO, GAIL and MAG runs.
+    Runtime {
+        /// Env steps per run.
+        #[arg(long, default_value_t = 100_000)]
+        steps: u64,
+        /// Scratch folder for the runs.
+        #[arg(long, default_value = "runs/bench-runtime")]
+        out: std::path::PathBuf,
+    },
     /// Environment steps per second on one thread: dynamics, target, current, sensor, reward
     /// and observation, with environments reset as their episodes end.
     Sim {
@@ -56,6 +66,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
         BenchWhat::Protocol { repeats } => crate::bench_protocol::run(repeats),
         BenchWhat::Learner { repeats } => crate::bench_learner::run(repeats),
+        BenchWhat::Runtime { steps, out } => crate::bench_runtime::run(steps, &out),
         BenchWhat::Sim { scene, envs, steps, expert_steps, repeats } => {
             sim(&scene, envs, steps, expert_steps, repeats)
         }

@@ -10,14 +10,14 @@ use anyhow::Context;
 use clap::Args;
 use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
 use mag_actor::config::SceneConfig;
-use mag_actor::expert::{Expert, ExpertConfig};
-use mag_actor::rollout::record;
-use mag_discriminator::expert::ExpertSet;
 use mag_actor::env::Env;
 use mag_actor::eval::{EvalSettings, Spread, evaluate};
+use mag_actor::expert::{Expert, ExpertConfig};
 use mag_actor::pendulum::Pendulum;
+use mag_actor::rollout::record;
 use mag_actor::scene::Scene;
 use mag_actor::snapshot_policy::SnapshotPolicy;
+use mag_discriminator::expert::ExpertSet;
 use mag_protocol::snapshot::{PolicySnapshot, Scratch};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use serde_json::json;
@@ -82,7 +82,8 @@ pub fn run(a: LearnArgs) -> anyhow::Result<()> {
         Scene::Auv(sc) => {
             let model = AuvModel::new(sc);
             let envs = (0..k).map(|_| AuvEnv::new(model.clone(), Mode::Training)).collect();
-            let expert = if cfg.algorithm.uses_gail() { Some(expert_set(&cfg, &scene, sc, &a.out)?) } else { None };
+            let expert =
+                if cfg.algorithm.uses_gail() { Some(expert_set(&cfg, &scene, sc, &a.out)?) } else { None };
             let run = train(&cfg, envs, expert, &a.out)?;
             let mut summary = run.1;
             if a.eval_episodes > 0 {
@@ -232,7 +233,12 @@ pub fn expert_set(cfg: &RunConfig, scene: &Scene, sc: &SceneConfig, out: &Path) 
             let mut expert = Expert::new(sc, ExpertConfig::default());
             let demos = record(sc, scene.config_hash(), &mut expert, cfg.demo_episodes, cfg.seed ^ 0xde70)?;
             demos.write(&path)?;
-            eprintln!("recorded {} expert steps ({} episodes) into {}", demos.len(), cfg.demo_episodes, path.display());
+            eprintln!(
+                "recorded {} expert steps ({} episodes) into {}",
+                demos.len(),
+                cfg.demo_episodes,
+                path.display()
+            );
         }
         paths.push(path);
     }

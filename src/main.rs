@@ -4,6 +4,7 @@
 mod bench;
 mod bench_learner;
 mod bench_protocol;
+mod bench_runtime;
 mod demo;
 mod eval;
 mod inspect;

@@ -128,7 +128,10 @@ impl RunConfig {
         }
         if self.algorithm.uses_gail() {
             self.gail.validate("gail")?;
-            anyhow::ensure!(self.demo_episodes >= 1 || !self.demos.is_empty(), "demo_episodes: must be at least 1");
+            anyhow::ensure!(
+                self.demo_episodes >= 1 || !self.demos.is_empty(),
+                "demo_episodes: must be at least 1"
+            );
         }
         Ok(())
     }

@@ -63,7 +63,8 @@ fn find_process(parts: &[&str]) -> Option<i32> {
         let entry = entry.ok()?;
         let Ok(pid) = entry.file_name().to_string_lossy().parse::<i32>() else { continue };
         let Ok(cmd) = std::fs::read(entry.path().join("cmdline")) else { continue };
-        let args: Vec<String> = cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
+        let args: Vec<String> =
+            cmd.split(|b| *b == 0).map(|a| String::from_utf8_lossy(a).into_owned()).collect();
         if parts.iter().all(|p| args.iter().any(|a| a == p)) {
             return Some(pid);
         }
@@ -75,7 +76,9 @@ fn find_process(parts: &[&str]) -> Option<i32> {
 fn wait_for_updates(out: &Path, rows: usize, limit: Duration) {
     let t = Instant::now();
     loop {
-        let n = std::fs::read_to_string(out.join("metrics.csv")).map(|t| t.lines().count().saturating_sub(1)).unwrap_or(0);
+        let n = std::fs::read_to_string(out.join("metrics.csv"))
+            .map(|t| t.lines().count().saturating_sub(1))
+            .unwrap_or(0);
         if n >= rows {
             return;
         }
@@ -106,8 +109,10 @@ fn mag_train_with_four_actors_finishes_with_a_growing_policy_and_balanced_books(
     // Every actor's own count of what it published equals what the learner booked.
     let mut published = 0;
     for i in 0..4 {
-        let r: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join(format!("actors/actor-{i}.json"))).unwrap()).unwrap();
+        let r: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out.join(format!("actors/actor-{i}.json"))).unwrap(),
+        )
+        .unwrap();
         published += r["published_steps"].as_u64().unwrap();
     }
     assert_eq!(published, s["accounting"]["accounting"]["published"]["steps"].as_u64().unwrap(), "{log}");
@@ -161,7 +166,8 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
     assert!(log.contains("learner resumes from"), "{log}");
     // Versions in metrics.csv never go back past the checkpoint and end at the total update count.
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
-    let versions: Vec<u64> = csv.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
+    let versions: Vec<u64> =
+        csv.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
     let last = *versions.last().unwrap();
     assert!(last >= 29, "60 000 steps in 2048-step buffers are 29 updates, the last version is {last}");
     assert_eq!(s["policy_version"].as_u64().unwrap(), last);
@@ -183,7 +189,8 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_the_run_goes_on() {
     wait_for_updates(&out, 1, Duration::from_secs(120));
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
     rt.block_on(async {
-        let tc = TransportConfig { connect: vec![format!("tcp/127.0.0.1:{port}")], ..TransportConfig::default() };
+        let tc =
+            TransportConfig { connect: vec![format!("tcp/127.0.0.1:{port}")], ..TransportConfig::default() };
         let session = transport::open(&tc).await.unwrap();
         let keys = mag_protocol::keys::RunKeys::new(run).unwrap();
         let p = Publisher::<TrajectoryChunk>::declare(&session, keys.trajectory(77)).await.unwrap();

@@ -204,14 +204,21 @@ impl JsonPublisher {
             .declare_publisher(key.clone())
             .congestion_control(CongestionControl::Drop)
             .await
-            .map_err(|e| TransportError::Declare { what: "publisher", key: key.clone(), message: e.to_string() })?;
+            .map_err(|e| TransportError::Declare {
+                what: "publisher",
+                key: key.clone(),
+                message: e.to_string(),
+            })?;
         Ok(Self { inner, key })
     }
 
     pub async fn put<T: serde::Serialize>(&self, value: &T) -> Result<(), TransportError> {
         let bytes = serde_json::to_vec(value)
             .map_err(|e| TransportError::Send { key: self.key.clone(), message: e.to_string() })?;
-        self.inner.put(bytes).await.map_err(|e| TransportError::Send { key: self.key.clone(), message: e.to_string() })
+        self.inner
+            .put(bytes)
+            .await
+            .map_err(|e| TransportError::Send { key: self.key.clone(), message: e.to_string() })
     }
 }
 

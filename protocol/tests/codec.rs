@@ -30,6 +30,8 @@ fn chunk() -> impl Strategy<Value = TrajectoryChunk> {
                 incarnation,
                 env,
                 seq,
+                first_step: seq.wrapping_mul(64),
+                first_episode: seq / 3,
                 policy_version,
                 obs_dim: 23,
                 act_dim: 2,

@@ -21,7 +21,11 @@ pub struct Counts {
 
 impl Counts {
     pub fn of(c: &TrajectoryChunk) -> Self {
-        Self { chunks: 1, steps: c.steps() as u64, episodes: c.flags.iter().filter(|f| **f != 0).count() as u64 }
+        Self {
+            chunks: 1,
+            steps: c.steps() as u64,
+            episodes: c.flags.iter().filter(|f| **f != 0).count() as u64,
+        }
     }
 
     pub fn add(&mut self, o: Counts) {
@@ -69,7 +73,13 @@ impl Accounting {
     /// Books a decoded chunk and says what to do with it. `problem` is the reason it failed
     /// validation, if it did; `stale` whether its policy is too old; `stopped` whether training
     /// has ended.
-    pub fn admit(&mut self, c: &TrajectoryChunk, problem: Option<&str>, stale: bool, stopped: bool) -> Verdict {
+    pub fn admit(
+        &mut self,
+        c: &TrajectoryChunk,
+        problem: Option<&str>,
+        stale: bool,
+        stopped: bool,
+    ) -> Verdict {
         let counts = Counts::of(c);
         let stream = (c.actor, c.incarnation, c.env);
         match self.positions.get_mut(&stream) {
@@ -106,7 +116,7 @@ impl Accounting {
             }
         }
         self.published.add(counts);
-        let verdict = if let Some(reason) = problem {
+        if let Some(reason) = problem {
             self.invalid.entry(reason.to_owned()).or_default().add(counts);
             Verdict::Invalid(reason.to_owned())
         } else if stopped {
@@ -118,8 +128,7 @@ impl Accounting {
         } else {
             self.consumed.add(counts);
             Verdict::Consume
-        };
-        verdict
+        }
     }
 
     /// Chunks handed to the trainer that it did not train on because the run ended (a
@@ -186,7 +195,10 @@ mod tests {
         assert_eq!(a.admit(&chunk(0, 0, 0, None), None, false, false), Verdict::Consume);
         assert_eq!(a.admit(&chunk(1, 4, 0, Some(2)), None, true, false), Verdict::Stale);
         // Chunks 2 and 3 (8 steps, one episode) never arrive.
-        assert_eq!(a.admit(&chunk(4, 16, 2, None), Some("non_finite"), false, false), Verdict::Invalid("non_finite".into()));
+        assert_eq!(
+            a.admit(&chunk(4, 16, 2, None), Some("non_finite"), false, false),
+            Verdict::Invalid("non_finite".into())
+        );
         assert_eq!(a.admit(&chunk(4, 16, 2, None), None, false, false), Verdict::Duplicate);
         assert_eq!(a.admit(&chunk(5, 20, 2, Some(0)), None, false, true), Verdict::AfterStop);
         assert_eq!(a.lost, Counts { chunks: 2, steps: 8, episodes: 1 });

@@ -105,8 +105,14 @@ async fn fetch_policy(
         if *shutdown.borrow() {
             return Ok(None);
         }
-        match transport::query::<PolicyUpdate, PolicyUpdate>(session, key, None, Duration::from_secs(2), DEFAULT_LIMIT)
-            .await?
+        match transport::query::<PolicyUpdate, PolicyUpdate>(
+            session,
+            key,
+            None,
+            Duration::from_secs(2),
+            DEFAULT_LIMIT,
+        )
+        .await?
         {
             Some(Ok(u)) if u.run == run => {
                 let s = u.snapshot;
@@ -132,7 +138,10 @@ async fn fetch_policy(
 }
 
 pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(a.envs >= 1 && a.chunk_steps >= 1 && a.window >= 1, "--envs, --chunk-steps and --window must be at least 1");
+    anyhow::ensure!(
+        a.envs >= 1 && a.chunk_steps >= 1 && a.window >= 1,
+        "--envs, --chunk-steps and --window must be at least 1"
+    );
     let cfg = RunConfig::load(&a.config)?;
     let scene = Scene::load(&cfg.scene)?;
     let sc = scene.auv()?;
@@ -151,7 +160,11 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
     let Some(mut policy) = fetch_policy(&session, &keys.policy_latest(), &run, &mut shutdown).await? else {
         return Ok(());
     };
-    tracing::info!("actor {} (incarnation {incarnation:016x}) starts with policy version {}", a.id, policy.version);
+    tracing::info!(
+        "actor {} (incarnation {incarnation:016x}) starts with policy version {}",
+        a.id,
+        policy.version
+    );
     let k = a.envs as usize;
     let model = AuvModel::new(sc);
     let seed = cfg.seed ^ (u64::from(a.id) << 40) ^ incarnation;
@@ -187,7 +200,11 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
             let ow = policy.out_width();
             let mut log_probs = vec![0.0f32; k];
             for i in 0..k {
-                log_probs[i] = policy.sample_from(&raw[i * ow..(i + 1) * ow], &mut actions[i * ad..(i + 1) * ad], &mut rng);
+                log_probs[i] = policy.sample_from(
+                    &raw[i * ow..(i + 1) * ow],
+                    &mut actions[i * ad..(i + 1) * ad],
+                    &mut rng,
+                );
             }
             venv.step(&actions)?;
             for (i, s) in streams.iter_mut().enumerate() {
@@ -197,7 +214,13 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
                 c.actions.0.extend_from_slice(&actions[i * ad..(i + 1) * ad]);
                 c.log_probs.0.push(log_probs[i]);
                 c.rewards.0.push(step.reward);
-                let flags = if step.terminated { TERMINATED } else if step.truncated { TRUNCATED } else { 0 };
+                let flags = if step.terminated {
+                    TERMINATED
+                } else if step.truncated {
+                    TRUNCATED
+                } else {
+                    0
+                };
                 c.flags.push(flags);
                 running[i] += f64::from(step.reward);
                 if flags != 0 {
@@ -262,18 +285,22 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
             match r.message {
                 // A restarted learner resumes from its checkpoint, maybe behind what we hold: the
                 // learner's newest word wins.
-                Ok(u) if u.run == run && u.snapshot.validate().is_ok() && u.snapshot.version != policy.version => {
+                Ok(u)
+                    if u.run == run
+                        && u.snapshot.validate().is_ok()
+                        && u.snapshot.version != policy.version =>
+                {
                     policy = u.snapshot;
                 }
                 Ok(_) => {}
                 Err(e) => tracing::warn!("undecodable policy update: {e}"),
             }
         }
-        if let Some(r) = control.try_recv() {
-            if let Ok(Control::Stop { reason }) = r.message {
-                stop_reason = Some(reason);
-                break 'run;
-            }
+        if let Some(r) = control.try_recv()
+            && let Ok(Control::Stop { reason }) = r.message
+        {
+            stop_reason = Some(reason);
+            break 'run;
         }
         if *shutdown.borrow() {
             break 'run;
@@ -301,7 +328,8 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
             "published_steps": totals.steps, "published_chunks": totals.chunks,
             "published_episodes": totals.episodes, "captures": totals.captures,
         });
-        std::fs::write(path, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", path.display()))?;
+        std::fs::write(path, serde_json::to_string_pretty(&report)?)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     transport::close(session, net::CLOSE_TIMEOUT).await?;
     Ok(())

@@ -81,8 +81,14 @@ pub async fn run(a: DiscriminatorArgs) -> anyhow::Result<()> {
                 continue;
             }
         };
-        if req.run != keys.run() || req.obs_dim as usize != AUV_OBS_DIM || req.act_dim as usize != AUV_ACT_DIM {
-            tracing::warn!("score request of run '{}' with sizes {}/{} refused", req.run, req.obs_dim, req.act_dim);
+        if req.run != keys.run() || req.obs_dim as usize != AUV_OBS_DIM || req.act_dim as usize != AUV_ACT_DIM
+        {
+            tracing::warn!(
+                "score request of run '{}' with sizes {}/{} refused",
+                req.run,
+                req.obs_dim,
+                req.act_dim
+            );
             continue;
         }
         let scored = match disc.score(&req.obs, &req.actions) {
@@ -93,8 +99,11 @@ pub async fn run(a: DiscriminatorArgs) -> anyhow::Result<()> {
             }
         };
         scored_steps += scored.rewards.len() as u64;
-        let reply =
-            ScoreReply { request_id: req.request_id, discriminator_version: scored.version, rewards: Floats(scored.rewards) };
+        let reply = ScoreReply {
+            request_id: req.request_id,
+            discriminator_version: scored.version,
+            rewards: Floats(scored.rewards),
+        };
         transport::reply(q, &reply).await?;
         // Train on the batch just scored, off the async threads.
         let (obs, actions) = (req.obs.0, req.actions.0);

@@ -25,7 +25,9 @@ use mag_protocol::checkpoint::{CheckpointDir, CheckpointKind};
 use mag_protocol::codec::DEFAULT_LIMIT;
 use mag_protocol::floats::Floats;
 use mag_protocol::keys::{Role, RunKeys};
-use mag_protocol::message::{Control, Credit, PolicyUpdate, ScoreReply, ScoreRequest, TERMINATED, TrajectoryChunk};
+use mag_protocol::message::{
+    Control, Credit, PolicyUpdate, ScoreReply, ScoreRequest, TERMINATED, TrajectoryChunk,
+};
 use mag_protocol::snapshot::PolicySnapshot;
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use mag_protocol::transport::{self, JsonPublisher, Members, Publisher, Server, Subscriber};
@@ -53,6 +55,9 @@ pub struct LearnerArgs {
     /// Chunks per actor stream granted beyond the last one consumed.
     #[arg(long, default_value_t = 8)]
     pub credit_window: u64,
+    /// Consume and book chunks without updating (measures sampling throughput alone).
+    #[arg(long)]
+    pub sample_only: bool,
     /// Seconds to wait for the discriminator before warning again.
     #[arg(long, default_value_t = 10)]
     pub discriminator_timeout: u64,
@@ -129,7 +134,8 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
             } else {
                 Learner::Sac(Box::new(Sac::resume(cfg.sac.clone(), od, ad, &ck)?))
             };
-            let books: Books = serde_json::from_slice(ck.section("books")?).context("checkpoint section 'books'")?;
+            let books: Books =
+                serde_json::from_slice(ck.section("books")?).context("checkpoint section 'books'")?;
             (learner, books)
         }
         None => {
@@ -180,6 +186,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         let handle = tokio::runtime::Handle::current();
         let stop = shutdown.clone();
         let disc_timeout = Duration::from_secs(a.discriminator_timeout.max(1));
+        let sample_only = a.sample_only;
         let live = live.clone();
         tokio::task::spawn_blocking(move || {
             let result = train_loop(TrainCtx {
@@ -196,6 +203,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
                 stop,
                 disc_timeout,
                 live,
+                sample_only,
             });
             let _ = done_tx.send(true);
             result
@@ -203,7 +211,8 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
     };
 
     // Ingest: decode, validate, book, grant credit, forward.
-    let traj = Subscriber::<TrajectoryChunk>::declare(&session, keys.trajectories(), 256, DEFAULT_LIMIT).await?;
+    let traj =
+        Subscriber::<TrajectoryChunk>::declare(&session, keys.trajectories(), 256, DEFAULT_LIMIT).await?;
     let control = Publisher::<Control>::declare(&session, keys.control()).await?;
     let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Learner, 0)).await?;
     let mut credit_pubs: HashMap<u32, Publisher<Credit>> = HashMap::new();
@@ -268,7 +277,9 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
                 .expect("members lock")
                 .iter()
                 .any(|(k, alive)| *alive && k.contains("/member/actor/"));
-            if (actors_left && t.elapsed() > Duration::from_millis(500)) || t.elapsed() > Duration::from_secs(8) {
+            if (actors_left && t.elapsed() > Duration::from_millis(500))
+                || t.elapsed() > Duration::from_secs(8)
+            {
                 break;
             }
         }
@@ -280,8 +291,14 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
     }
     let path = a.out.join("accounting.json");
     let report = json!({ "accounting": &books, "balanced": books.balanced() });
-    std::fs::write(&path, serde_json::to_string_pretty(&report)?).with_context(|| format!("writing {}", path.display()))?;
-    tracing::info!("accounting balanced: {} ({} steps published, {} consumed)", books.balanced(), books.published.steps, books.consumed.steps);
+    std::fs::write(&path, serde_json::to_string_pretty(&report)?)
+        .with_context(|| format!("writing {}", path.display()))?;
+    tracing::info!(
+        "accounting balanced: {} ({} steps published, {} consumed)",
+        books.balanced(),
+        books.published.steps,
+        books.consumed.steps
+    );
     transport::close(session, net::CLOSE_TIMEOUT).await?;
     Ok(())
 }
@@ -293,11 +310,16 @@ async fn grant(
     c: &TrajectoryChunk,
     window: u64,
 ) -> anyhow::Result<()> {
-    if !pubs.contains_key(&c.actor) {
-        pubs.insert(c.actor, Publisher::declare(session, keys.credit(c.actor)).await?);
+    if let std::collections::hash_map::Entry::Vacant(e) = pubs.entry(c.actor) {
+        e.insert(Publisher::declare(session, keys.credit(c.actor)).await?);
     }
-    let credit =
-        Credit { run: keys.run().to_owned(), actor: c.actor, incarnation: c.incarnation, env: c.env, until_seq: c.seq + 1 + window };
+    let credit = Credit {
+        run: keys.run().to_owned(),
+        actor: c.actor,
+        incarnation: c.incarnation,
+        env: c.env,
+        until_seq: c.seq + 1 + window,
+    };
     pubs[&c.actor].put(&credit).await?;
     Ok(())
 }
@@ -316,6 +338,7 @@ struct TrainCtx {
     stop: watch::Receiver<bool>,
     disc_timeout: Duration,
     live: Arc<Mutex<HashMap<String, bool>>>,
+    sample_only: bool,
 }
 
 /// Asks the discriminator to score a buffer, waiting (with a warning) while it is missing.
@@ -342,7 +365,11 @@ fn score(ctx: &TrainCtx, obs: Vec<f32>, actions: Vec<f32>, id: u64) -> anyhow::R
         ))?;
         match reply {
             Some(Ok(r)) if r.request_id == id && r.rewards.len() == n => return Ok(Some(r.rewards.0)),
-            Some(Ok(r)) => tracing::warn!("discriminator reply {} of {} rewards does not fit; asking again", r.request_id, r.rewards.len()),
+            Some(Ok(r)) => tracing::warn!(
+                "discriminator reply {} of {} rewards does not fit; asking again",
+                r.request_id,
+                r.rewards.len()
+            ),
             Some(Err(e)) => tracing::warn!("undecodable discriminator reply: {e}"),
             None => tracing::warn!(
                 "no discriminator answered on {} within {:?}; waiting for it (training pauses)",
@@ -353,7 +380,11 @@ fn score(ctx: &TrainCtx, obs: Vec<f32>, actions: Vec<f32>, id: u64) -> anyhow::R
     }
 }
 
-fn publish(ctx: &TrainCtx, publisher: &Publisher<PolicyUpdate>, snapshot: PolicySnapshot) -> anyhow::Result<()> {
+fn publish(
+    ctx: &TrainCtx,
+    publisher: &Publisher<PolicyUpdate>,
+    snapshot: PolicySnapshot,
+) -> anyhow::Result<()> {
     let update = PolicyUpdate { run: ctx.keys.run().to_owned(), snapshot };
     ctx.handle.block_on(publisher.put(&update))?;
     ctx.policy_tx.send_replace(update);
@@ -372,8 +403,10 @@ fn save(ctx: &TrainCtx, books: &Books) -> anyhow::Result<()> {
 
 /// Trains until the step count or a stop; returns what it received but did not train on.
 fn train_loop(mut ctx: TrainCtx) -> anyhow::Result<Counts> {
-    let publisher = ctx.handle.block_on(Publisher::<PolicyUpdate>::declare(&ctx.session, ctx.keys.policy()))?;
-    let metrics = ctx.handle.block_on(JsonPublisher::declare(&ctx.session, ctx.keys.metrics(Role::Learner, 1)))?;
+    let publisher =
+        ctx.handle.block_on(Publisher::<PolicyUpdate>::declare(&ctx.session, ctx.keys.policy()))?;
+    let metrics =
+        ctx.handle.block_on(JsonPublisher::declare(&ctx.session, ctx.keys.metrics(Role::Learner, 1)))?;
     let started = Instant::now();
     let wall_before = ctx.books.wall_time_s;
     let mut books = std::mem::take(&mut ctx.books);
@@ -386,10 +419,21 @@ fn train_loop(mut ctx: TrainCtx) -> anyhow::Result<Counts> {
     let steps_at_start = ctx.learner.env_steps();
     let mut request = 0u64;
     let mut last_publish = Instant::now();
-    while ctx.learner.env_steps() < steps_target {
+    let mut sampled = 0u64;
+    while ctx.learner.env_steps() < steps_target && sampled < steps_target {
         let Some(c) = ctx.chunks.blocking_recv() else { break };
         if *ctx.stop.borrow() {
             break;
+        }
+        if ctx.sample_only {
+            sampled += c.steps() as u64;
+            if last_publish.elapsed() > Duration::from_secs(1) || sampled >= steps_target {
+                last_publish = Instant::now();
+                let rate = sampled as f64 / started.elapsed().as_secs_f64();
+                let doc = json!({ "role": "learner", "env_steps": sampled, "steps_target": steps_target, "steps_per_s": rate, "sample_only": true });
+                ctx.handle.block_on(metrics.put(&doc))?;
+            }
+            continue;
         }
         // Episode returns of what is trained on.
         let key = (c.actor, c.incarnation, c.env);
@@ -425,7 +469,10 @@ fn train_loop(mut ctx: TrainCtx) -> anyhow::Result<Counts> {
                         s.add_signal(&rewards[at..at + n]);
                         at += n;
                     }
-                    row.push(("gail_reward_mean".to_string(), rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / rewards.len() as f64));
+                    row.push((
+                        "gail_reward_mean".to_string(),
+                        rewards.iter().map(|&r| f64::from(r)).sum::<f64>() / rewards.len() as f64,
+                    ));
                 }
                 let Learner::Ppo(ppo) = &mut ctx.learner else { unreachable!() };
                 let st = ppo.update(&segs)?;
@@ -510,7 +557,10 @@ fn train_loop(mut ctx: TrainCtx) -> anyhow::Result<Counts> {
         "seed": ctx.cfg.seed,
         "env_steps": ctx.learner.env_steps(),
         "steps_target": steps_target,
-        "finished": ctx.learner.env_steps() >= steps_target,
+        "finished": ctx.learner.env_steps() >= steps_target || sampled >= steps_target,
+        "sampled_steps": sampled,
+        "steps_per_s": if ctx.sample_only { sampled as f64 } else { (ctx.learner.env_steps() - steps_at_start) as f64 }
+            / started.elapsed().as_secs_f64(),
         "policy_version": snapshot.version,
         "episodes": books.returns.len(),
         "training_reward": Spread::of(books.returns.iter().copied()),
@@ -555,11 +605,19 @@ impl CsvLog {
         use std::io::Write;
         if !self.header {
             let names: Vec<&str> = stats.iter().map(|(k, _)| k.as_str()).collect();
-            writeln!(self.file, "env_steps,policy_version,episodes,episode_return_mean,capture_rate,{}", names.join(","))?;
+            writeln!(
+                self.file,
+                "env_steps,policy_version,episodes,episode_return_mean,capture_rate,{}",
+                names.join(",")
+            )?;
             self.header = true;
         }
         let vals: Vec<String> = stats.iter().map(|(_, v)| v.to_string()).collect();
-        writeln!(self.file, "{env_steps},{version},{episodes},{return_mean},{capture_rate},{}", vals.join(","))?;
+        writeln!(
+            self.file,
+            "{env_steps},{version},{episodes},{return_mean},{capture_rate},{}",
+            vals.join(",")
+        )?;
         Ok(())
     }
 }

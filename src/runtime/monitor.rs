@@ -57,23 +57,47 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
             println!("run {} at {:.0} s", keys.run(), started.elapsed().as_secs_f64());
             println!(
                 "  {:<28} {:>9} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8}",
-                "process", "steps", "steps/s", "episodes", "return", "capture", "version", "disc acc", "members"
+                "process",
+                "steps",
+                "steps/s",
+                "episodes",
+                "return",
+                "capture",
+                "version",
+                "disc acc",
+                "members"
             );
             for (key, v) in &latest {
                 let name = key.rsplit("/metrics/").next().unwrap_or(key);
                 let steps = if v.get("env_steps").is_some() { num(v, "env_steps") } else { num(v, "steps") };
-                let acc = match (v.get("disc_acc_expert").and_then(|x| x.as_f64()), v.get("disc_acc_policy").and_then(|x| x.as_f64())) {
+                let acc = match (
+                    v.get("disc_acc_expert").and_then(|x| x.as_f64()),
+                    v.get("disc_acc_policy").and_then(|x| x.as_f64()),
+                ) {
                     (Some(e), Some(p)) => format!("{:.2}", (e + p) / 2.0),
                     _ => "-".into(),
                 };
                 println!(
                     "  {:<28} {:>9} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8}",
-                    name, steps, num(v, "steps_per_s"), num(v, "episodes"), num(v, "return_mean"),
-                    num(v, "capture_rate"), num(v, "policy_version"), acc, num(v, "members")
+                    name,
+                    steps,
+                    num(v, "steps_per_s"),
+                    num(v, "episodes"),
+                    num(v, "return_mean"),
+                    num(v, "capture_rate"),
+                    num(v, "policy_version"),
+                    acc,
+                    num(v, "members")
                 );
                 if let Some(acct) = v.get("accounting") {
-                    println!("    drops: stale {} | invalid {} | lost {} | undecodable {} | balanced {}",
-                        acct["stale"]["steps"], acct["invalid"], acct["lost"]["steps"], acct["undecodable"], num(v, "balanced"));
+                    println!(
+                        "    drops: stale {} | invalid {} | lost {} | undecodable {} | balanced {}",
+                        acct["stale"]["steps"],
+                        acct["invalid"],
+                        acct["lost"]["steps"],
+                        acct["undecodable"],
+                        num(v, "balanced")
+                    );
                 }
             }
         }

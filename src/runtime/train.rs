@@ -44,6 +44,9 @@ pub struct TrainArgs {
     /// Run id (keys live under `mag/<run>/`); default: the run folder's name.
     #[arg(long)]
     pub run: Option<String>,
+    /// Actors sample and the learner only books what arrives (no updates): measures sampling.
+    #[arg(long)]
+    pub sample_only: bool,
     /// Loopback port the learner listens on (0: a free one).
     #[arg(long, default_value_t = 0)]
     pub port: u16,
@@ -148,7 +151,12 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         crate::learn::expert_set(&cfg, &scene, &sc, &out)?;
     }
     let run_id = a.run.clone().unwrap_or_else(|| {
-        out.file_name().map_or("train".into(), |n| n.to_string_lossy().chars().filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_').collect())
+        out.file_name().map_or("train".into(), |n| {
+            n.to_string_lossy()
+                .chars()
+                .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
+                .collect()
+        })
     });
     let port = if a.port == 0 { free_port()? } else { a.port };
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -158,15 +166,19 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         v.extend_from_slice(extra);
         v
     };
-    let mut learner = Proc::new(
-        "learner",
-        [vec![s("learner")], common(&[s("--out"), out.display().to_string(), s("--listen"), endpoint.clone()])].concat(),
-        &logs,
-    );
-    let mut disc = cfg.algorithm.uses_gail().then(|| {
+    let mut learner_args = common(&[s("--out"), out.display().to_string(), s("--listen"), endpoint.clone()]);
+    if a.sample_only {
+        learner_args.push(s("--sample-only"));
+    }
+    let mut learner = Proc::new("learner", [vec![s("learner")], learner_args].concat(), &logs);
+    let mut disc = (cfg.algorithm.uses_gail() && !a.sample_only).then(|| {
         Proc::new(
             "discriminator",
-            [vec![s("discriminator")], common(&[s("--out"), out.display().to_string(), s("--connect"), endpoint.clone()])].concat(),
+            [
+                vec![s("discriminator")],
+                common(&[s("--out"), out.display().to_string(), s("--connect"), endpoint.clone()]),
+            ]
+            .concat(),
             &logs,
         )
     });
@@ -193,7 +205,10 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         if let Some(st) = learner.ended() {
             anyhow::bail!("the learner exited at start ({st}); see {}", learner.log.display());
         }
-        anyhow::ensure!(t.elapsed() < Duration::from_secs(60), "the learner did not listen on {endpoint} within 60 s");
+        anyhow::ensure!(
+            t.elapsed() < Duration::from_secs(60),
+            "the learner did not listen on {endpoint} within 60 s"
+        );
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     if let Some(d) = &mut disc {
@@ -212,10 +227,12 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         logs.display()
     );
 
-    let tc = TransportConfig { mode: Mode::Peer, connect: vec![endpoint.clone()], ..TransportConfig::default() };
+    let tc =
+        TransportConfig { mode: Mode::Peer, connect: vec![endpoint.clone()], ..TransportConfig::default() };
     let session = transport::open(&tc).await?;
     let keys = mag_protocol::keys::RunKeys::new(&run_id).map_err(|e| anyhow::anyhow!("run id: {e}"))?;
-    let metrics = JsonSubscriber::declare(&session, keys.metrics(mag_protocol::keys::Role::Learner, 1), 64).await?;
+    let metrics =
+        JsonSubscriber::declare(&session, keys.metrics(mag_protocol::keys::Role::Learner, 1), 64).await?;
     let mut shutdown = net::shutdown_signal();
     let mut last_line = Instant::now();
     let mut latest = serde_json::Value::Null;
@@ -227,7 +244,9 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
             _ = shutdown.changed() => { interrupted = true; }
         }
         if interrupted {
-            eprintln!("mag train: interrupted; stopping every process (the learner writes a final checkpoint)");
+            eprintln!(
+                "mag train: interrupted; stopping every process (the learner writes a final checkpoint)"
+            );
             break;
         }
         if let Some(st) = learner.ended() {
@@ -239,7 +258,12 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
                 break;
             }
             learner.restarts += 1;
-            anyhow::ensure!(learner.restarts <= 5, "the learner failed {} times; see {}", learner.restarts, learner.log.display());
+            anyhow::ensure!(
+                learner.restarts <= 5,
+                "the learner failed {} times; see {}",
+                learner.restarts,
+                learner.log.display()
+            );
             eprintln!("mag train: the learner ended ({st}); restarting it from its checkpoint");
             learner.start()?;
         }
@@ -250,7 +274,13 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
                     continue;
                 }
                 p.restarts += 1;
-                anyhow::ensure!(p.restarts <= 20, "{} failed {} times; see {}", p.name, p.restarts, p.log.display());
+                anyhow::ensure!(
+                    p.restarts <= 20,
+                    "{} failed {} times; see {}",
+                    p.name,
+                    p.restarts,
+                    p.log.display()
+                );
                 eprintln!("mag train: {} ended ({st}); restarting it", p.name);
                 p.start()?;
             }
@@ -296,7 +326,10 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     let wall = started.elapsed().as_secs_f64();
 
     let read = |name: &str| -> serde_json::Value {
-        std::fs::read_to_string(out.join(name)).ok().and_then(|t| serde_json::from_str(&t).ok()).unwrap_or(json!(null))
+        std::fs::read_to_string(out.join(name))
+            .ok()
+            .and_then(|t| serde_json::from_str(&t).ok())
+            .unwrap_or(json!(null))
     };
     let mut summary = read("learner-summary.json");
     if !summary.is_object() {
@@ -311,10 +344,10 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     });
     summary["run_wall_time_s"] = json!(wall);
     summary["interrupted"] = json!(interrupted);
-    if a.eval_episodes > 0 && !interrupted {
+    if a.eval_episodes > 0 && !interrupted && !a.sample_only {
         let snap = PolicySnapshot::load(&out.join("policy.magpol"))?;
-        let mut policy =
-            SnapshotPolicy::new("policy.magpol".into(), snap, AUV_OBS_DIM, AUV_ACT_DIM).map_err(|e| anyhow::anyhow!("{e}"))?;
+        let mut policy = SnapshotPolicy::new("policy.magpol".into(), snap, AUV_OBS_DIM, AUV_ACT_DIM)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
         let settings = EvalSettings { episodes: a.eval_episodes, steps: a.eval_steps, seed: cfg.seed + 1000 };
         let (report, _) = evaluate(&sc, scene.config_hash(), &mut policy, settings)?;
         eprintln!(
@@ -328,10 +361,6 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     }
     let path = out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)?)?;
-    eprintln!(
-        "mag train: {} env steps in {wall:.1} s; wrote {}",
-        summary["env_steps"],
-        path.display()
-    );
+    eprintln!("mag train: {} env steps in {wall:.1} s; wrote {}", summary["env_steps"], path.display());
     Ok(())
 }
