@@ -260,11 +260,19 @@ impl PolicySnapshot {
         assert_eq!(obs.len() % od, 0, "observation batch size");
         let n = obs.len() / od;
         assert_eq!(out.len(), n * ad, "output batch size");
+        // Full batches through the batched kernel; the few rows left over one at a time, which
+        // costs less than padding them to a whole batch (an actor with one environment would
+        // otherwise compute 16 rows per step).
+        let full = n / BATCH * BATCH;
+        for r in full..n {
+            self.head_output(&obs[r * od..(r + 1) * od], scratch);
+            out[r * ad..(r + 1) * ad].copy_from_slice(&scratch.head);
+        }
         let n_layers = self.hidden.len() + 1;
         let Scratch { a, b, .. } = scratch;
         let c = self.obs_clip;
-        for start in (0..n).step_by(BATCH) {
-            let rows = BATCH.min(n - start);
+        for start in (0..full).step_by(BATCH) {
+            let rows = BATCH.min(full - start);
             a.clear();
             a.resize(od * BATCH, 0.0);
             for r in 0..rows {

@@ -85,7 +85,7 @@ fn the_forward_pass_matches_a_plain_reference_within_1e_5() {
 fn the_batched_pass_equals_the_single_pass() {
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     let s = random_snapshot(&mut rng, 7, vec![33, 5], 3, Activation::Tanh);
-    let n = 11; // not a multiple of the block
+    let n = 37; // two whole blocks and five rows left over
     let obs: Vec<f32> = (0..n * 7).map(|_| rng.random_range(-3.0..3.0)).collect();
     let mut batch = vec![0.0f32; n * 3];
     let mut scratch = Scratch::default();

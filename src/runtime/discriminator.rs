@@ -14,9 +14,9 @@ use mag_protocol::checkpoint::{CheckpointDir, CheckpointKind};
 use mag_protocol::codec::DEFAULT_LIMIT;
 use mag_protocol::floats::Floats;
 use mag_protocol::keys::Role;
-use mag_protocol::message::{ScoreReply, ScoreRequest};
+use mag_protocol::message::{Control, ScoreReply, ScoreRequest};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
-use mag_protocol::transport::{self, JsonPublisher, Server};
+use mag_protocol::transport::{self, JsonPublisher, Server, Subscriber};
 use serde_json::json;
 
 use super::net::{self, NetArgs};
@@ -67,11 +67,19 @@ pub async fn run(a: DiscriminatorArgs) -> anyhow::Result<()> {
     let _token = transport::declare_token(&session, keys.member(Role::Discriminator, 0, incarnation)).await?;
     let server = Server::declare(&session, keys.score(), 8).await?;
     let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Discriminator, 0)).await?;
+    let control = Subscriber::<Control>::declare(&session, keys.control(), 4, 4096).await?;
     let started = Instant::now();
     let mut scored_steps = 0u64;
     loop {
         let q = tokio::select! {
             q = server.next() => q?,
+            r = control.recv() => {
+                if let Ok(Control::Stop { reason }) = r?.message {
+                    tracing::info!("discriminator stops: {reason}");
+                    break;
+                }
+                continue;
+            }
             _ = shutdown.changed() => break,
         };
         let req: ScoreRequest = match transport::query_payload(&q, DEFAULT_LIMIT) {
