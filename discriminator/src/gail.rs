@@ -127,6 +127,8 @@ pub struct Discriminator {
     act_dim: usize,
     device: Device,
     net: DiscNet,
+    /// The network without autodiff, refreshed after every training pass, for scoring.
+    plain: DiscNet,
     optim: ModuleOptimizer,
     params: Vec<(burn::module::ParamId, usize)>,
     normalizer: Normalizer,
@@ -147,18 +149,18 @@ impl Discriminator {
     pub fn new(cfg: GailConfig, expert: ExpertSet, seed: u64) -> Result<Self, LearnerError> {
         cfg.validate("gail")?;
         let (od, ad) = (expert.obs_dim, expert.act_dim);
-        let base = Device::flex();
-        base.seed(seed);
-        let device = base.autodiff();
         let inputs = od + if cfg.use_actions { ad } else { 0 };
-        let body = Mlp::new(inputs, &cfg.net, &device);
-        let out = nets::linear(body.out_dim(), 1, cfg.net.init, 1.0, &device);
-        let net = DiscNet { body, out };
+        let (net, device) = nets::seeded(seed, |d| {
+            let body = Mlp::new(inputs, &cfg.net, d);
+            let out = nets::linear(body.out_dim(), 1, cfg.net.init, 1.0, d);
+            nets::materialized(DiscNet { body, out })
+        });
         let mut normalizer = Normalizer::new(od, cfg.obs_clip, true);
         normalizer.update(&expert.obs);
         Ok(Self {
             params: nets::float_params(&net),
             optim: AdamConfig::new().with_epsilon(cfg.adam_epsilon as f32).init(),
+            plain: net.valid(),
             net,
             device,
             normalizer,
@@ -222,8 +224,9 @@ impl Discriminator {
     }
 
     fn logits_plain(&self, x: Vec<f32>, rows: usize, width: usize) -> Vec<f32> {
-        let plain = self.net.valid();
-        values(plain.logits(matrix(x, rows, width, &self.device.clone().inner()), self.cfg.net.activation))
+        values(
+            self.plain.logits(matrix(x, rows, width, &self.device.clone().inner()), self.cfg.net.activation),
+        )
     }
 
     /// Per-step GAIL rewards for a batch of policy steps, with the current discriminator.
@@ -333,6 +336,7 @@ impl Discriminator {
         if !nets::all_finite(&self.net) {
             return Err(LearnerError::NonFiniteWeights);
         }
+        self.plain = self.net.valid();
         let k = f64::from(taken.max(1));
         stats.disc_loss = sums[0] / k;
         stats.disc_acc_expert = sums[1] / k;
@@ -392,6 +396,7 @@ impl Discriminator {
         state::same("use_actions", saved.use_actions, cfg.use_actions)?;
         let mut d = Self::new(cfg, expert, 0)?;
         d.net = state::load_module(d.net, ck.section("net")?)?;
+        d.plain = d.net.valid();
         d.optim = state::load_optimizer(d.optim, ck.section("optimizer")?)?;
         d.params = nets::float_params(&d.net);
         d.normalizer = st.normalizer;

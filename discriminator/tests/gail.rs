@@ -67,6 +67,7 @@ fn expert_against_random_policy_is_told_apart_above_90_percent_within_500_steps(
     assert_eq!(d.counters().updates, 500);
     assert!(stats.disc_loss.is_finite() && stats.gradient_penalty.is_finite(), "{stats:?}");
     let (acc_e, acc_p) = d.accuracy(&obs2, &act2).unwrap();
+    eprintln!("held-out accuracy: expert {acc_e:.3}, policy {acc_p:.3}");
     assert!((acc_e + acc_p) / 2.0 > 0.9, "accuracy expert {acc_e}, policy {acc_p}");
     let after = d.score(&obs2, &act2).unwrap();
     assert_eq!((before.version, after.version), (0, 5));

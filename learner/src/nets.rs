@@ -13,6 +13,22 @@ use crate::config::{Init, NetConfig};
 /// ln(2 pi).
 pub const LN_2PI: f32 = 1.837_877_1;
 
+/// burn's Flex RNG is process-global: networks initialised while another thread seeds or draws
+/// from it would differ from run to run. Every network is initialised under this lock.
+static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// Runs `init` on the autodiff CPU device with burn's RNG seeded by `seed`, holding the lock
+/// above, so that the same seed always gives the same weights. Returns the device too. burn
+/// draws a parameter's values when it is first read, so `init` must return its modules through
+/// [`materialized`].
+pub fn seeded<T>(seed: u64, init: impl FnOnce(&Device) -> T) -> (T, Device) {
+    let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
+    let base = Device::flex();
+    base.seed(seed);
+    let device = base.autodiff();
+    (init(&device), device)
+}
+
 /// A linear layer `inputs -> outputs` initialised by `init`, its weights then scaled by `gain`.
 pub fn linear(inputs: usize, outputs: usize, init: Init, gain: f64, device: &Device) -> Linear {
     let initializer = match init {
@@ -33,6 +49,18 @@ pub fn linear(inputs: usize, outputs: usize, init: Init, gain: f64, device: &Dev
         l.weight = Param::from_tensor(Tensor::from_inner(l.weight.val().inner().mul_scalar(gain)));
     }
     l
+}
+
+/// `m` with every parameter drawn now (burn initialises lazily, on first read).
+pub fn materialized<M: Module>(m: M) -> M {
+    struct Touch;
+    impl ModuleVisitor for Touch {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let _ = param.val();
+        }
+    }
+    m.visit(&mut Touch);
+    m
 }
 
 /// The hidden layers of a network; the output layer belongs to its owner.

@@ -148,10 +148,9 @@ impl Ppo {
     ) -> Result<Self, LearnerError> {
         cfg.validate("ppo")?;
         assert!(!signals.is_empty(), "at least one reward signal");
-        let base = Device::flex();
-        base.seed(seed);
-        let device = base.autodiff();
-        let model = PpoModel::new(&cfg, obs_dim, act_dim, signals.len(), &device);
+        let (model, device) = nets::seeded(seed, |d| {
+            nets::materialized(PpoModel::new(&cfg, obs_dim, act_dim, signals.len(), d))
+        });
         let optim = adam(&cfg);
         let params = nets::float_params(&model);
         Ok(Self {

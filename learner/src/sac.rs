@@ -153,23 +153,21 @@ fn polyak_q(target: &mut QNet, online: &QNet, tau: f32) {
 impl Sac {
     pub fn new(cfg: SacConfig, obs_dim: usize, act_dim: usize, seed: u64) -> Result<Self, LearnerError> {
         cfg.validate("sac")?;
-        let base = Device::flex();
-        base.seed(seed);
-        let device = base.clone().autodiff();
-        let body = Mlp::new(obs_dim, &cfg.actor, &device);
-        let w = body.out_dim();
-        let actor = SacActor {
-            body,
-            mean: nets::linear(w, act_dim, cfg.actor.init, 1.0, &device),
-            log_std: nets::linear(w, act_dim, cfg.actor.init, 1.0, &device),
-        };
-        let critics = Critics {
-            q1: QNet::new(&cfg, obs_dim + act_dim, &device),
-            q2: QNet::new(&cfg, obs_dim + act_dim, &device),
-        };
-        let temperature = Temperature {
-            log_alpha: Param::from_tensor(Tensor::full([1], cfg.init_alpha.ln() as f32, &device)),
-        };
+        let ((actor, critics, temperature), device) = nets::seeded(seed, |device| {
+            let body = Mlp::new(obs_dim, &cfg.actor, device);
+            let w = body.out_dim();
+            let actor = SacActor {
+                body,
+                mean: nets::linear(w, act_dim, cfg.actor.init, 1.0, device),
+                log_std: nets::linear(w, act_dim, cfg.actor.init, 1.0, device),
+            };
+            let critics = Critics {
+                q1: QNet::new(&cfg, obs_dim + act_dim, device),
+                q2: QNet::new(&cfg, obs_dim + act_dim, device),
+            };
+            let log_alpha = Param::from_tensor(Tensor::full([1], cfg.init_alpha.ln() as f32, device));
+            (nets::materialized(actor), nets::materialized(critics), Temperature { log_alpha })
+        });
         let adam = |eps: f64| AdamConfig::new().with_epsilon(eps as f32).init();
         Ok(Self {
             targets: critics.valid(),

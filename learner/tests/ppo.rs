@@ -191,3 +191,14 @@ fn two_signals_train_two_value_heads() {
     assert_eq!(names, ["extrinsic", "gail"]);
     assert_eq!(st.explained_variance.len(), 2);
 }
+
+#[test]
+fn the_same_seed_gives_the_same_weights_even_with_other_threads_initialising() {
+    let make = |seed| Ppo::new(cfg(), OD, AD, extrinsic(), seed).unwrap().snapshot().unwrap().weights;
+    let threads: Vec<_> = (0..4).map(|i| std::thread::spawn(move || (make(11), make(100 + i)))).collect();
+    let results: Vec<_> = threads.into_iter().map(|t| t.join().unwrap()).collect();
+    for (same, other) in &results {
+        assert_eq!(same, &results[0].0);
+        assert_ne!(same, other);
+    }
+}
