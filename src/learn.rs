@@ -22,7 +22,7 @@ use mag_protocol::snapshot::{PolicySnapshot, Scratch};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use serde_json::json;
 
-use crate::run_config::{Algorithm, RunConfig};
+use crate::run_config::{Algorithm, Overrides, RunConfig};
 use crate::sync_run::{EpisodeWindow, SyncRun, UpdateRecord};
 
 #[derive(Args, Debug)]
@@ -57,24 +57,15 @@ pub struct LearnArgs {
 }
 
 pub fn run(a: LearnArgs) -> anyhow::Result<()> {
-    let mut cfg = RunConfig::load(&a.config)?;
-    if let Some(v) = a.algorithm {
-        cfg.algorithm = v;
-    }
-    if let Some(v) = a.scene {
-        cfg.scene = v;
-    }
-    if let Some(v) = a.steps {
-        cfg.steps = v;
-        cfg.ppo.max_steps = v;
-    }
-    if let Some(v) = a.seed {
-        cfg.seed = v;
-    }
-    if let Some(v) = a.envs {
-        cfg.envs = v;
-    }
-    cfg.validate().context("after the command-line overrides")?;
+    let o = Overrides {
+        algorithm: a.algorithm,
+        scene: a.scene,
+        steps: a.steps,
+        seed: a.seed,
+        envs: a.envs,
+        actors: None,
+    };
+    let cfg = RunConfig::load_with(&a.config, &o)?;
     let scene = Scene::load(&cfg.scene)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let k = cfg.envs as usize;

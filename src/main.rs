@@ -1,6 +1,7 @@
 //! `mag`: the command-line edge of the project. Each subcommand parses its arguments, calls the
 //! libraries and reports; errors become one clear message and a non-zero exit.
 
+mod algorithm;
 mod bench;
 mod bench_learner;
 mod bench_protocol;

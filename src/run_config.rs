@@ -95,17 +95,45 @@ fn default_demo_episodes() -> u32 {
     20
 }
 
+/// Command-line values that replace the config's top-level ones.
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    pub algorithm: Option<Algorithm>,
+    pub scene: Option<String>,
+    pub steps: Option<u64>,
+    pub seed: Option<u64>,
+    pub envs: Option<u32>,
+    pub actors: Option<u32>,
+}
+
 impl RunConfig {
     pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
-        Self::parse(&text, &path.display().to_string())
+        Self::load_with(path, &Overrides::default())
     }
 
+    /// Reads a config and applies `o` before the values that default to the run's own are
+    /// filled in and everything is checked.
+    pub fn load_with(path: &Path, o: &Overrides) -> anyhow::Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading config {}", path.display()))?;
+        Self::parse_with(&text, &path.display().to_string(), o)
+    }
+
+    #[cfg(test)]
     pub fn parse(text: &str, origin: &str) -> anyhow::Result<Self> {
+        Self::parse_with(text, origin, &Overrides::default())
+    }
+
+    fn parse_with(text: &str, origin: &str, o: &Overrides) -> anyhow::Result<Self> {
         let mut cfg: RunConfig = toml::from_str(text).with_context(|| format!("config {origin}"))?;
+        cfg.algorithm = o.algorithm.unwrap_or(cfg.algorithm);
+        cfg.scene = o.scene.clone().unwrap_or(cfg.scene);
+        cfg.steps = o.steps.unwrap_or(cfg.steps);
+        cfg.seed = o.seed.unwrap_or(cfg.seed);
+        cfg.envs = o.envs.unwrap_or(cfg.envs);
+        cfg.actors = o.actors.unwrap_or(cfg.actors);
         cfg.resolve();
-        cfg.validate().with_context(|| format!("config {origin}"))?;
+        cfg.validate().with_context(|| format!("config {origin} (with the command-line overrides)"))?;
         Ok(cfg)
     }
 

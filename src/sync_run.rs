@@ -11,19 +11,19 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use mag_actor::env::{Env, VecEnv};
-use mag_discriminator::config::TerminationRemedy;
 use mag_discriminator::expert::ExpertSet;
 use mag_discriminator::gail::{DiscStats, Discriminator};
-use mag_learner::ppo::{Ppo, PpoStats, Signal};
-use mag_learner::sac::{Sac, SacStats};
+use mag_learner::ppo::PpoStats;
+use mag_learner::sac::SacStats;
 use mag_learner::segment::Segment;
-use mag_protocol::checkpoint::{Checkpoint, CheckpointDir, CheckpointKind};
+use mag_protocol::checkpoint::{Checkpoint, CheckpointDir};
 use mag_protocol::message::{TERMINATED, TRUNCATED};
 use mag_protocol::snapshot::{PolicySnapshot, Scratch};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
+use crate::algorithm::Learner;
 use crate::run_config::{Algorithm, RunConfig};
 
 /// Checkpoints kept in a run folder.
@@ -31,27 +31,6 @@ const KEEP: usize = 2;
 /// Prefix of the discriminator's sections inside a run checkpoint (saved with the learner, so
 /// that both resume from the same update).
 const DISC_PREFIX: &str = "disc/";
-
-pub enum Learner {
-    Ppo(Box<Ppo>),
-    Sac(Box<Sac>),
-}
-
-impl Learner {
-    fn snapshot(&self) -> anyhow::Result<PolicySnapshot> {
-        Ok(match self {
-            Learner::Ppo(p) => p.snapshot()?,
-            Learner::Sac(s) => s.snapshot()?,
-        })
-    }
-
-    fn updates(&self) -> u64 {
-        match self {
-            Learner::Ppo(p) => p.counters().updates,
-            Learner::Sac(s) => s.counters().updates,
-        }
-    }
-}
 
 /// Every finished episode's return, length and outcome, and the running ones.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -202,7 +181,7 @@ impl<E: Env> SyncRun<E> {
         let k = envs.len();
         anyhow::ensure!(k >= 1, "a run needs at least one environment");
         let (od, ad) = (envs[0].obs_dim(), envs[0].act_dim());
-        let kind = if cfg.algorithm.on_policy() { CheckpointKind::Ppo } else { CheckpointKind::Sac };
+        let kind = Learner::kind(&cfg);
         let checkpoints = checkpoint_dir.map(|d| CheckpointDir::new(d, kind, KEEP));
         let loaded = match &checkpoints {
             Some(dir) => dir.load_latest()?,
@@ -215,11 +194,7 @@ impl<E: Env> SyncRun<E> {
                 }
                 tracing::info!("resuming from {}", l.path.display());
                 let ck = l.checkpoint;
-                let learner = if cfg.algorithm.on_policy() {
-                    Learner::Ppo(Box::new(Ppo::resume(cfg.ppo.clone(), od, ad, signals(&cfg), &ck)?))
-                } else {
-                    Learner::Sac(Box::new(Sac::resume(cfg.sac.clone(), od, ad, &ck)?))
-                };
+                let learner = Learner::resume(&cfg, od, ad, &ck)?;
                 let disc = match expert {
                     Some(e) if cfg.algorithm.uses_gail() => {
                         Some(Discriminator::resume(cfg.gail.clone(), e, &disc_checkpoint(&ck)?)?)
@@ -241,11 +216,7 @@ impl<E: Env> SyncRun<E> {
                 (learner, disc, venv, state)
             }
             None => {
-                let learner = if cfg.algorithm.on_policy() {
-                    Learner::Ppo(Box::new(Ppo::new(cfg.ppo.clone(), od, ad, signals(&cfg), cfg.seed)?))
-                } else {
-                    Learner::Sac(Box::new(Sac::new(cfg.sac.clone(), od, ad, cfg.seed)?))
-                };
+                let learner = Learner::new(&cfg, od, ad)?;
                 let disc = match expert {
                     Some(e) if cfg.algorithm.uses_gail() => {
                         Some(Discriminator::new(cfg.gail.clone(), e, cfg.seed ^ 0xd15c)?)
@@ -439,10 +410,7 @@ impl<E: Env> SyncRun<E> {
         if matches!(self.learner, Learner::Ppo(_)) && self.segments.iter().any(|s| s.steps() > 0) {
             anyhow::bail!("a PPO run checkpoints between updates only");
         }
-        let mut ck = match &self.learner {
-            Learner::Ppo(p) => p.checkpoint()?,
-            Learner::Sac(s) => s.checkpoint()?,
-        };
+        let mut ck = self.learner.checkpoint()?;
         if let Some(disc) = &self.disc {
             let d = disc.checkpoint()?;
             ck.sections.push((format!("{DISC_PREFIX}config"), d.config.into_bytes()));
@@ -456,19 +424,6 @@ impl<E: Env> SyncRun<E> {
         debug_assert_eq!(ck.updates, self.learner.updates());
         Ok(Some(dir.save(&ck)?))
     }
-}
-
-/// The reward signals of a PPO run: the extrinsic reward, and GAIL's when it is used.
-fn signals(cfg: &RunConfig) -> Vec<Signal> {
-    let mut s = vec![Signal { name: "extrinsic".into(), gamma: cfg.ppo.gamma, bootstrap_terminals: false }];
-    if cfg.algorithm.uses_gail() {
-        s.push(Signal {
-            name: "gail".into(),
-            gamma: cfg.gail.gamma,
-            bootstrap_terminals: cfg.gail.termination_remedy == TerminationRemedy::BootstrapTerminals,
-        });
-    }
-    s
 }
 
 #[cfg(test)]

@@ -20,6 +20,7 @@ use burn::prelude::*;
 use burn::tensor::activation;
 use mag_learner::error::LearnerError;
 use mag_learner::nets::{self, Mlp, matrix, values};
+use mag_learner::nonfinite::NonFinite;
 use mag_learner::normalizer::Normalizer;
 use mag_learner::state;
 use mag_protocol::checkpoint::{Checkpoint, CheckpointError};
@@ -108,8 +109,7 @@ pub struct DiscCounters {
     pub updates: u64,
     /// Training passes done; scores carry it.
     pub version: u64,
-    pub nonfinite_skipped: u64,
-    pub nonfinite_streak: u32,
+    pub nonfinite: NonFinite,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -244,12 +244,7 @@ impl Discriminator {
 
     fn skip(&mut self, stats: &mut DiscStats) -> Result<(), LearnerError> {
         stats.nonfinite_skipped += 1;
-        self.counters.nonfinite_skipped += 1;
-        self.counters.nonfinite_streak += 1;
-        if self.counters.nonfinite_streak >= self.cfg.max_nonfinite {
-            return Err(LearnerError::NonFinite(self.counters.nonfinite_streak));
-        }
-        Ok(())
+        self.counters.nonfinite.skip(self.cfg.max_nonfinite)
     }
 
     /// Trains on a batch of policy steps against as many expert steps: `epochs` shuffled passes
@@ -311,7 +306,7 @@ impl Discriminator {
                 self.skip(&mut stats)?;
                 continue;
             }
-            self.counters.nonfinite_streak = 0;
+            self.counters.nonfinite.good();
             self.net = self.optim.step(self.cfg.learning_rate, self.net.clone(), grads);
             let (le, lp) = (values(le), values(lp));
             let frac =

@@ -9,6 +9,7 @@ pub mod config;
 pub mod error;
 pub mod gae;
 pub mod nets;
+pub mod nonfinite;
 pub mod normalizer;
 pub mod ppo;
 pub mod replay;

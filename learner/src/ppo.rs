@@ -23,6 +23,7 @@ use crate::config::{PpoConfig, RatioClip};
 use crate::error::LearnerError;
 use crate::gae::{GaeInput, gae};
 use crate::nets::{self, LN_2PI, Mlp, matrix, values};
+use crate::nonfinite::NonFinite;
 use crate::normalizer::Normalizer;
 use crate::segment::Segment;
 use crate::state;
@@ -71,9 +72,8 @@ pub struct Counters {
     pub updates: u64,
     /// Version of the policy the learner holds (= updates, plus any offset a resumed run had).
     pub policy_version: u64,
-    /// Optimiser steps skipped for a non-finite loss or gradient, in total and in a row.
-    pub nonfinite_skipped: u64,
-    pub nonfinite_streak: u32,
+    /// Optimiser steps skipped for a non-finite loss or gradient.
+    pub nonfinite: NonFinite,
 }
 
 /// What one update did, with the usual metric names.
@@ -302,14 +302,10 @@ impl Ppo {
                 let norm = nets::grad_norm(&grads, &self.params);
                 if !loss_value.is_finite() || !norm.is_finite() {
                     stats.nonfinite_skipped += 1;
-                    self.counters.nonfinite_skipped += 1;
-                    self.counters.nonfinite_streak += 1;
-                    if self.counters.nonfinite_streak >= self.cfg.max_nonfinite {
-                        return Err(LearnerError::NonFinite(self.counters.nonfinite_streak));
-                    }
+                    self.counters.nonfinite.skip(self.cfg.max_nonfinite)?;
                     continue;
                 }
-                self.counters.nonfinite_streak = 0;
+                self.counters.nonfinite.good();
                 nets::clip_grad_norm(&mut grads, &self.params, norm, self.cfg.max_grad_norm);
                 self.model = self.optim.step(lr, self.model.clone(), grads);
                 sum_pl += f64::from(policy_loss.into_scalar::<f32>());

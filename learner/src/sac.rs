@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::SacConfig;
 use crate::error::LearnerError;
 use crate::nets::{self, LN_2PI, Mlp, matrix, values};
+use crate::nonfinite::NonFinite;
 use crate::normalizer::Normalizer;
 use crate::replay::Replay;
 use crate::state;
@@ -100,8 +101,7 @@ pub struct SacCounters {
     pub env_steps: u64,
     pub updates: u64,
     pub policy_version: u64,
-    pub nonfinite_skipped: u64,
-    pub nonfinite_streak: u32,
+    pub nonfinite: NonFinite,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -242,12 +242,7 @@ impl Sac {
 
     fn skip(&mut self, stats: &mut SacStats) -> Result<(), LearnerError> {
         stats.nonfinite_skipped += 1;
-        self.counters.nonfinite_skipped += 1;
-        self.counters.nonfinite_streak += 1;
-        if self.counters.nonfinite_streak >= self.cfg.max_nonfinite {
-            return Err(LearnerError::NonFinite(self.counters.nonfinite_streak));
-        }
-        Ok(())
+        self.counters.nonfinite.skip(self.cfg.max_nonfinite)
     }
 
     /// One gradient update of critics, actor and temperature on a uniform minibatch.
@@ -331,7 +326,7 @@ impl Sac {
         let tau = cfg.tau as f32;
         polyak_q(&mut self.targets.q1, &self.critics.q1, tau);
         polyak_q(&mut self.targets.q2, &self.critics.q2, tau);
-        self.counters.nonfinite_streak = 0;
+        self.counters.nonfinite.good();
         self.counters.updates += 1;
         self.counters.policy_version += 1;
         Ok(stats)

@@ -135,7 +135,7 @@ fn non_finite_rewards_skip_steps_and_stop_after_k_in_a_row() {
         Err(LearnerError::NonFinite(5)) => {}
         other => panic!("expected NonFinite(5), got {other:?}"),
     }
-    assert_eq!(ppo.counters().nonfinite_skipped, 5);
+    assert_eq!(ppo.counters().nonfinite.skipped, 5);
     // Nothing was applied: the weights are the ones before the bad batch, and still export.
     assert_eq!(ppo.snapshot().unwrap().weights, before.weights);
 }

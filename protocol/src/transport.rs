@@ -147,6 +147,26 @@ pub async fn close(session: Session, timeout: Duration) -> Result<(), TransportE
     }
 }
 
+async fn declare_publisher(
+    session: &Session,
+    key: &str,
+    congestion: CongestionControl,
+) -> Result<zenoh::pubsub::Publisher<'static>, TransportError> {
+    session.declare_publisher(key.to_owned()).congestion_control(congestion).await.map_err(|e| {
+        TransportError::Declare { what: "publisher", key: key.to_owned(), message: e.to_string() }
+    })
+}
+
+async fn declare_fifo_subscriber(
+    session: &Session,
+    key: &str,
+    capacity: usize,
+) -> Result<zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>, TransportError> {
+    session.declare_subscriber(key.to_owned()).with(FifoChannel::new(capacity.max(1))).await.map_err(|e| {
+        TransportError::Declare { what: "subscriber", key: key.to_owned(), message: e.to_string() }
+    })
+}
+
 /// Publishes messages of one type on one key, with Block congestion control.
 pub struct Publisher<M> {
     inner: zenoh::pubsub::Publisher<'static>,
@@ -156,15 +176,7 @@ pub struct Publisher<M> {
 
 impl<M: Message> Publisher<M> {
     pub async fn declare(session: &Session, key: String) -> Result<Self, TransportError> {
-        let inner = session
-            .declare_publisher(key.clone())
-            .congestion_control(CongestionControl::Block)
-            .await
-            .map_err(|e| TransportError::Declare {
-                what: "publisher",
-                key: key.clone(),
-                message: e.to_string(),
-            })?;
+        let inner = declare_publisher(session, &key, CongestionControl::Block).await?;
         Ok(Self { inner, key, _message: PhantomData })
     }
 
@@ -200,15 +212,7 @@ pub struct JsonPublisher {
 
 impl JsonPublisher {
     pub async fn declare(session: &Session, key: String) -> Result<Self, TransportError> {
-        let inner = session
-            .declare_publisher(key.clone())
-            .congestion_control(CongestionControl::Drop)
-            .await
-            .map_err(|e| TransportError::Declare {
-                what: "publisher",
-                key: key.clone(),
-                message: e.to_string(),
-            })?;
+        let inner = declare_publisher(session, &key, CongestionControl::Drop).await?;
         Ok(Self { inner, key })
     }
 
@@ -230,10 +234,7 @@ pub struct JsonSubscriber {
 
 impl JsonSubscriber {
     pub async fn declare(session: &Session, key: String, capacity: usize) -> Result<Self, TransportError> {
-        let inner =
-            session.declare_subscriber(key.clone()).with(FifoChannel::new(capacity.max(1))).await.map_err(
-                |e| TransportError::Declare { what: "subscriber", key: key.clone(), message: e.to_string() },
-            )?;
+        let inner = declare_fifo_subscriber(session, &key, capacity).await?;
         Ok(Self { inner, key })
     }
 
@@ -270,10 +271,7 @@ impl<M: Message> Subscriber<M> {
         capacity: usize,
         limit: usize,
     ) -> Result<Self, TransportError> {
-        let inner =
-            session.declare_subscriber(key.clone()).with(FifoChannel::new(capacity.max(1))).await.map_err(
-                |e| TransportError::Declare { what: "subscriber", key: key.clone(), message: e.to_string() },
-            )?;
+        let inner = declare_fifo_subscriber(session, &key, capacity).await?;
         Ok(Self { inner, key, limit, _message: PhantomData })
     }
 

@@ -17,11 +17,8 @@ use anyhow::Context;
 use clap::Args;
 use mag_actor::eval::Spread;
 use mag_actor::scene::Scene;
-use mag_discriminator::config::TerminationRemedy;
-use mag_learner::ppo::{Ppo, Signal};
-use mag_learner::sac::Sac;
 use mag_learner::segment::Segment;
-use mag_protocol::checkpoint::{CheckpointDir, CheckpointKind};
+use mag_protocol::checkpoint::CheckpointDir;
 use mag_protocol::codec::DEFAULT_LIMIT;
 use mag_protocol::floats::Floats;
 use mag_protocol::keys::{Role, RunKeys};
@@ -37,6 +34,7 @@ use tokio::sync::{mpsc, watch};
 
 use super::accounting::{Accounting, Counts, Verdict};
 use super::net::{self, NetArgs};
+use crate::algorithm::Learner;
 use crate::run_config::RunConfig;
 
 #[derive(Args, Debug)]
@@ -71,39 +69,6 @@ struct Books {
     wall_time_s: f64,
 }
 
-enum Learner {
-    Ppo(Box<Ppo>),
-    Sac(Box<Sac>),
-}
-
-impl Learner {
-    fn snapshot(&self) -> anyhow::Result<PolicySnapshot> {
-        Ok(match self {
-            Learner::Ppo(p) => p.snapshot()?,
-            Learner::Sac(s) => s.snapshot()?,
-        })
-    }
-
-    fn env_steps(&self) -> u64 {
-        match self {
-            Learner::Ppo(p) => p.counters().env_steps,
-            Learner::Sac(s) => s.counters().env_steps,
-        }
-    }
-}
-
-fn signals(cfg: &RunConfig) -> Vec<Signal> {
-    let mut s = vec![Signal { name: "extrinsic".into(), gamma: cfg.ppo.gamma, bootstrap_terminals: false }];
-    if cfg.algorithm.uses_gail() {
-        s.push(Signal {
-            name: "gail".into(),
-            gamma: cfg.gail.gamma,
-            bootstrap_terminals: cfg.gail.termination_remedy == TerminationRemedy::BootstrapTerminals,
-        });
-    }
-    s
-}
-
 /// Per actor stream: the running episode's return.
 type Running = HashMap<(u32, u64, u32), f64>;
 
@@ -119,8 +84,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
     let _token = transport::declare_token(&session, keys.member(Role::Learner, 0, incarnation)).await?;
 
     // The learner itself, resumed when its folder holds a checkpoint.
-    let kind = if cfg.algorithm.on_policy() { CheckpointKind::Ppo } else { CheckpointKind::Sac };
-    let ckdir = CheckpointDir::new(a.out.join("checkpoints"), kind, 2);
+    let ckdir = CheckpointDir::new(a.out.join("checkpoints"), Learner::kind(&cfg), 2);
     let (od, ad) = (AUV_OBS_DIM, AUV_ACT_DIM);
     let (learner, books) = match ckdir.load_latest()? {
         Some(l) => {
@@ -129,21 +93,13 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
             }
             tracing::info!("learner resumes from {}", l.path.display());
             let ck = l.checkpoint;
-            let learner = if cfg.algorithm.on_policy() {
-                Learner::Ppo(Box::new(Ppo::resume(cfg.ppo.clone(), od, ad, signals(&cfg), &ck)?))
-            } else {
-                Learner::Sac(Box::new(Sac::resume(cfg.sac.clone(), od, ad, &ck)?))
-            };
+            let learner = Learner::resume(&cfg, od, ad, &ck)?;
             let books: Books =
                 serde_json::from_slice(ck.section("books")?).context("checkpoint section 'books'")?;
             (learner, books)
         }
         None => {
-            let learner = if cfg.algorithm.on_policy() {
-                Learner::Ppo(Box::new(Ppo::new(cfg.ppo.clone(), od, ad, signals(&cfg), cfg.seed)?))
-            } else {
-                Learner::Sac(Box::new(Sac::new(cfg.sac.clone(), od, ad, cfg.seed)?))
-            };
+            let learner = Learner::new(&cfg, od, ad)?;
             (learner, Books::default())
         }
     };
@@ -392,10 +348,7 @@ fn publish(
 }
 
 fn save(ctx: &TrainCtx, books: &Books) -> anyhow::Result<()> {
-    let mut ck = match &ctx.learner {
-        Learner::Ppo(p) => p.checkpoint()?,
-        Learner::Sac(s) => s.checkpoint()?,
-    };
+    let mut ck = ctx.learner.checkpoint()?;
     ck.sections.push(("books".into(), serde_json::to_vec(books)?));
     ctx.ckdir.save(&ck)?;
     Ok(())

@@ -19,7 +19,7 @@ use mag_protocol::transport::{self, JsonSubscriber, Mode, TransportConfig};
 use serde_json::json;
 
 use super::net;
-use crate::run_config::RunConfig;
+use crate::run_config::{Overrides, RunConfig};
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
@@ -124,21 +124,14 @@ fn free_port() -> anyhow::Result<u16> {
 }
 
 pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
-    let mut cfg = RunConfig::load(&a.config)?;
-    if let Some(v) = &a.scene {
-        cfg.scene = v.clone();
-    }
-    if let Some(v) = a.steps {
-        cfg.steps = v;
-        cfg.ppo.max_steps = v;
-    }
-    if let Some(v) = a.seed {
-        cfg.seed = v;
-    }
-    if let Some(v) = a.actors {
-        cfg.actors = v;
-    }
-    cfg.validate().context("after the command-line overrides")?;
+    let o = Overrides {
+        scene: a.scene.clone(),
+        steps: a.steps,
+        seed: a.seed,
+        actors: a.actors,
+        ..Overrides::default()
+    };
+    let cfg = RunConfig::load_with(&a.config, &o)?;
     let scene = Scene::load(&cfg.scene)?;
     let sc = scene.auv().context("mag train runs the AUV scenes (use mag learn for pendulum)")?.clone();
     let out = a.out.clone();
