@@ -33,9 +33,9 @@ use crate::run_config::RunConfig;
 pub struct ActorArgs {
     #[command(flatten)]
     pub net: NetArgs,
-    /// This actor's id within the run.
-    #[arg(long, default_value_t = 0)]
-    pub id: u32,
+    /// This actor's id within the run; default: a random one (replicas of one service).
+    #[arg(long)]
+    pub id: Option<u32>,
     /// Run config (scene and seed are read from it).
     #[arg(long)]
     pub config: PathBuf,
@@ -148,13 +148,14 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
     let keys = a.net.keys()?;
     let run = keys.run().to_owned();
     let incarnation = net::incarnation();
+    let id = a.id.unwrap_or(incarnation as u32 & 0x7fff_ffff);
     let mut shutdown = net::shutdown_signal();
     let session = transport::open(&a.net.transport()?).await?;
-    let _token = transport::declare_token(&session, keys.member(Role::Actor, a.id, incarnation)).await?;
-    let traj = Publisher::<TrajectoryChunk>::declare(&session, keys.trajectory(a.id)).await?;
-    let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Actor, a.id)).await?;
+    let _token = transport::declare_token(&session, keys.member(Role::Actor, id, incarnation)).await?;
+    let traj = Publisher::<TrajectoryChunk>::declare(&session, keys.trajectory(id)).await?;
+    let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Actor, id)).await?;
     let policies = Subscriber::<PolicyUpdate>::declare(&session, keys.policy(), 4, DEFAULT_LIMIT).await?;
-    let credits = Subscriber::<Credit>::declare(&session, keys.credit(a.id), 1024, 4096).await?;
+    let credits = Subscriber::<Credit>::declare(&session, keys.credit(id), 1024, 4096).await?;
     let control = Subscriber::<Control>::declare(&session, keys.control(), 4, 4096).await?;
 
     let Some(mut policy) = fetch_policy(&session, &keys.policy_latest(), &run, &mut shutdown).await? else {
@@ -162,12 +163,12 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
     };
     tracing::info!(
         "actor {} (incarnation {incarnation:016x}) starts with policy version {}",
-        a.id,
+        id,
         policy.version
     );
     let k = a.envs as usize;
     let model = AuvModel::new(sc);
-    let seed = cfg.seed ^ (u64::from(a.id) << 40) ^ incarnation;
+    let seed = cfg.seed ^ (u64::from(id) << 40) ^ incarnation;
     let mut venv = VecEnv::new((0..k).map(|_| AuvEnv::new(model.clone(), Mode::Training)).collect(), seed)?;
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut streams: Vec<Stream> = (0..k)
@@ -176,7 +177,7 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
             steps: 0,
             episodes: 0,
             until_seq: a.window,
-            chunk: empty_chunk(&run, a.id, incarnation, i as u32),
+            chunk: empty_chunk(&run, id, incarnation, i as u32),
         })
         .collect();
     let (od, ad) = (AUV_OBS_DIM, AUV_ACT_DIM);
@@ -265,7 +266,7 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
                 }
             }
             let s = &mut streams[i];
-            let mut c = std::mem::replace(&mut s.chunk, empty_chunk(&run, a.id, incarnation, i as u32));
+            let mut c = std::mem::replace(&mut s.chunk, empty_chunk(&run, id, incarnation, i as u32));
             c.seq = s.seq;
             c.first_step = s.steps;
             c.first_episode = s.episodes;
@@ -309,7 +310,7 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
             last_metrics = Instant::now();
             let recent: Vec<f64> = totals.returns.iter().rev().take(20).copied().collect();
             let m = json!({
-                "role": "actor", "id": a.id, "incarnation": format!("{incarnation:016x}"),
+                "role": "actor", "id": id, "incarnation": format!("{incarnation:016x}"),
                 "steps": totals.steps, "chunks": totals.chunks, "episodes": totals.episodes,
                 "captures": totals.captures,
                 "steps_per_s": totals.steps as f64 / started.elapsed().as_secs_f64(),
@@ -320,11 +321,11 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
         }
     }
     if let Some(reason) = &stop_reason {
-        tracing::info!("actor {} stops: {reason}", a.id);
+        tracing::info!("actor {} stops: {reason}", id);
     }
     if let Some(path) = &a.report {
         let report = json!({
-            "id": a.id, "incarnation": format!("{incarnation:016x}"),
+            "id": id, "incarnation": format!("{incarnation:016x}"),
             "published_steps": totals.steps, "published_chunks": totals.chunks,
             "published_episodes": totals.episodes, "captures": totals.captures,
         });

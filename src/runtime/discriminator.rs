@@ -33,7 +33,7 @@ pub struct DiscriminatorArgs {
     #[arg(long)]
     pub out: PathBuf,
     /// Demonstration files (repeatable); default: the config's `demos`, else
-    /// `<out>/expert.magdemo`.
+    /// `<out>/expert.magdemo`, recorded with the expert (`demo_episodes`) if it is not there.
     #[arg(long)]
     pub demos: Vec<PathBuf>,
     /// Training passes between checkpoints.
@@ -47,14 +47,11 @@ pub async fn run(a: DiscriminatorArgs) -> anyhow::Result<()> {
     let keys = a.net.keys()?;
     let incarnation = net::incarnation();
     let mut shutdown = net::shutdown_signal();
-    let demos = if !a.demos.is_empty() {
-        a.demos.clone()
-    } else if !cfg.demos.is_empty() {
-        cfg.demos.clone()
+    let expert = if a.demos.is_empty() {
+        crate::learn::expert_set(&cfg, &scene, scene.auv()?, &a.out)?
     } else {
-        vec![a.out.join("expert.magdemo")]
+        ExpertSet::load(&a.demos, AUV_OBS_DIM, AUV_ACT_DIM, scene.config_hash())?
     };
-    let expert = ExpertSet::load(&demos, AUV_OBS_DIM, AUV_ACT_DIM, scene.config_hash())?;
     let ckdir = CheckpointDir::new(a.out.join("disc-checkpoints"), CheckpointKind::Discriminator, 2);
     let mut disc = match ckdir.load_latest()? {
         Some(l) => {
