@@ -230,3 +230,70 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_the_run_goes_on() {
     assert_eq!(a["invalid"]["non_finite"]["chunks"], serde_json::json!(1), "{a:#}");
     assert_balanced(&s);
 }
+
+#[test]
+fn the_learner_waits_for_a_missing_discriminator_with_a_warning_and_goes_on_when_it_comes() {
+    let dir = scratch("no-disc");
+    let cfg = config(&dir, 8_000);
+    let out = dir.join("run");
+    std::fs::create_dir_all(&out).unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let log = |name: &str| std::fs::File::create(out.join(name)).unwrap();
+    let spawn = |args: &[&str], name: &str| {
+        Command::new(env!("CARGO_BIN_EXE_mag"))
+            .args(args)
+            .args(["--run", "nodisc", "--config", cfg.to_str().unwrap()])
+            .stdout(log(name))
+            .stderr(log(&format!("{name}.err")))
+            .spawn()
+            .unwrap()
+    };
+    let mut learner = spawn(
+        &["learner", "--out", out.to_str().unwrap(), "--listen", &endpoint, "--discriminator-timeout", "1"],
+        "learner.log",
+    );
+    let t = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(t.elapsed() < Duration::from_secs(30), "the learner does not listen");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let mut actor = spawn(&["actor", "--id", "0", "--connect", &endpoint], "actor.log");
+    // The first buffer is full after 2048 steps: the learner asks for scores and warns.
+    let t = Instant::now();
+    let warned =
+        |p: &Path| std::fs::read_to_string(p).unwrap_or_default().contains("no discriminator answered");
+    while !warned(&out.join("learner.log.err")) {
+        assert!(t.elapsed() < Duration::from_secs(60), "no warning about the missing discriminator");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    assert!(
+        !out.join("metrics.csv").exists()
+            || std::fs::read_to_string(out.join("metrics.csv")).unwrap().lines().count() <= 1
+    );
+    let mut disc =
+        spawn(&["discriminator", "--out", out.to_str().unwrap(), "--connect", &endpoint], "disc.log");
+    let t = Instant::now();
+    let status = loop {
+        if let Some(s) = learner.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t.elapsed() < Duration::from_secs(120),
+            "the learner did not finish after the discriminator came"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(status.success());
+    for p in [&mut actor, &mut disc] {
+        let t = Instant::now();
+        while p.try_wait().unwrap().is_none() && t.elapsed() < Duration::from_secs(20) {
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        let _ = p.kill();
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("learner-summary.json")).unwrap()).unwrap();
+    assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
+    assert!(std::fs::read_to_string(out.join("metrics.csv")).unwrap().contains("gail_reward_mean"));
+}
