@@ -94,3 +94,31 @@ fn print_report(r: &EvalReport) {
         ret.max, ret.min, ret.mean, ret.var
     );
 }
+
+/// The Monte Carlo tracking test of a trained policy at the end of a run: prints one line and
+/// returns the report as JSON for the run's summary.
+pub fn final_evaluation(
+    scene: &Scene,
+    snapshot: mag_protocol::snapshot::PolicySnapshot,
+    episodes: u32,
+    steps: u32,
+    seed: u64,
+) -> anyhow::Result<serde_json::Value> {
+    use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+    let cfg = scene.auv()?;
+    let mut policy = mag_actor::snapshot_policy::SnapshotPolicy::new(
+        "policy.magpol".into(),
+        snapshot,
+        AUV_OBS_DIM,
+        AUV_ACT_DIM,
+    )
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    let (report, _) =
+        evaluate(cfg, scene.config_hash(), &mut policy, EvalSettings { episodes, steps, seed })?;
+    let t = &report.pooled.tracking;
+    eprintln!(
+        "evaluation: d {:.3} m, Var_d {:.3}, collisions {}, capture rate {:.2}",
+        t.mean_distance, t.var_distance, t.collisions, report.pooled.capture_rate
+    );
+    Ok(serde_json::to_value(&report)?)
+}

@@ -11,12 +11,11 @@ use clap::Args;
 use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
 use mag_actor::config::SceneConfig;
 use mag_actor::env::Env;
-use mag_actor::eval::{EvalSettings, Spread, evaluate};
+use mag_actor::eval::Spread;
 use mag_actor::expert::{Expert, ExpertConfig};
 use mag_actor::pendulum::Pendulum;
 use mag_actor::rollout::record;
 use mag_actor::scene::Scene;
-use mag_actor::snapshot_policy::SnapshotPolicy;
 use mag_discriminator::expert::ExpertSet;
 use mag_protocol::snapshot::{PolicySnapshot, Scratch};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
@@ -78,19 +77,13 @@ pub fn run(a: LearnArgs) -> anyhow::Result<()> {
             let run = train(&cfg, envs, expert, &a.out)?;
             let mut summary = run.1;
             if a.eval_episodes > 0 {
-                let mut policy = SnapshotPolicy::new("policy.magpol".into(), run.0, AUV_OBS_DIM, AUV_ACT_DIM)
-                    .map_err(|e| anyhow::anyhow!("{e}"))?;
-                let settings =
-                    EvalSettings { episodes: a.eval_episodes, steps: a.eval_steps, seed: cfg.seed + 1000 };
-                let (report, _) = evaluate(sc, scene.config_hash(), &mut policy, settings)?;
-                summary["evaluation"] = serde_json::to_value(&report)?;
-                println!(
-                    "evaluation: d {:.3} m, Var_d {:.3}, collisions {}, capture rate {:.2}",
-                    report.pooled.tracking.mean_distance,
-                    report.pooled.tracking.var_distance,
-                    report.pooled.tracking.collisions,
-                    report.pooled.capture_rate
-                );
+                summary["evaluation"] = crate::eval::final_evaluation(
+                    &scene,
+                    run.0,
+                    a.eval_episodes,
+                    a.eval_steps,
+                    cfg.seed + 1000,
+                )?;
             }
             summary
         }

@@ -10,11 +10,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use mag_actor::eval::{EvalSettings, evaluate};
 use mag_actor::scene::Scene;
-use mag_actor::snapshot_policy::SnapshotPolicy;
 use mag_protocol::snapshot::PolicySnapshot;
-use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use mag_protocol::transport::{self, JsonSubscriber, Mode, TransportConfig};
 use serde_json::json;
 
@@ -339,18 +336,8 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     summary["interrupted"] = json!(interrupted);
     if a.eval_episodes > 0 && !interrupted && !a.sample_only {
         let snap = PolicySnapshot::load(&out.join("policy.magpol"))?;
-        let mut policy = SnapshotPolicy::new("policy.magpol".into(), snap, AUV_OBS_DIM, AUV_ACT_DIM)
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
-        let settings = EvalSettings { episodes: a.eval_episodes, steps: a.eval_steps, seed: cfg.seed + 1000 };
-        let (report, _) = evaluate(&sc, scene.config_hash(), &mut policy, settings)?;
-        eprintln!(
-            "evaluation: d {:.3} m, Var_d {:.3}, collisions {}, capture rate {:.2}",
-            report.pooled.tracking.mean_distance,
-            report.pooled.tracking.var_distance,
-            report.pooled.tracking.collisions,
-            report.pooled.capture_rate
-        );
-        summary["evaluation"] = serde_json::to_value(&report)?;
+        summary["evaluation"] =
+            crate::eval::final_evaluation(&scene, snap, a.eval_episodes, a.eval_steps, cfg.seed + 1000)?;
     }
     let path = out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)?)?;
