@@ -5,6 +5,7 @@
 //! progress, and writes the run folder with a final Monte Carlo evaluation in `summary.json`.
 
 use std::path::{Path, PathBuf};
+use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -72,13 +73,20 @@ impl Proc {
     fn start(&mut self) -> anyhow::Result<()> {
         let exe = std::env::current_exe().context("locating the mag binary")?;
         let log = std::fs::OpenOptions::new().create(true).append(true).open(&self.log)?;
-        let child = Command::new(exe)
-            .args(&self.args)
-            .stdin(Stdio::null())
-            .stdout(log.try_clone()?)
-            .stderr(log)
-            .spawn()
-            .with_context(|| format!("starting {}", self.name))?;
+        let mut cmd = Command::new(exe);
+        cmd.args(&self.args).stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
+        // SAFETY: prctl(2) between fork and exec touches no memory of the parent. It makes the
+        // child get SIGTERM (and write its final checkpoint) if this supervisor dies, so no
+        // process of a run outlives it.
+        unsafe {
+            cmd.pre_exec(|| {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) == -1 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        let child = cmd.spawn().with_context(|| format!("starting {}", self.name))?;
         self.child = Some(child);
         Ok(())
     }
@@ -121,6 +129,9 @@ fn free_port() -> anyhow::Result<u16> {
 }
 
 pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
+    // Listening from the start: a signal while the demonstrations are recorded still stops the
+    // run cleanly.
+    let mut shutdown = net::shutdown_signal();
     let o = Overrides {
         scene: a.scene.clone(),
         steps: a.steps,
@@ -223,7 +234,6 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     let keys = mag_protocol::keys::RunKeys::new(&run_id).map_err(|e| anyhow::anyhow!("run id: {e}"))?;
     let metrics =
         JsonSubscriber::declare(&session, keys.metrics(mag_protocol::keys::Role::Learner, 1), 64).await?;
-    let mut shutdown = net::shutdown_signal();
     let mut last_line = Instant::now();
     let mut latest = serde_json::Value::Null;
     let mut interrupted = false;
@@ -299,6 +309,11 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     // Learner done (or interrupted): the actors got Control::Stop; give them time to leave.
     let grace = Duration::from_secs(10);
     if interrupted {
+        // Everyone at once: actors and discriminator exit on SIGTERM, the learner after its
+        // final checkpoint.
+        for p in actors.iter().chain(disc.iter()) {
+            p.signal(libc::SIGTERM);
+        }
         learner.stop(grace);
     }
     let t = Instant::now();
