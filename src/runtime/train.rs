@@ -4,8 +4,8 @@
 //! discriminator or learner is started again; the learner resumes from its checkpoint), shows
 //! progress, and writes the run folder with a final Monte Carlo evaluation in `summary.json`.
 
-use std::path::{Path, PathBuf};
 use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
