@@ -243,8 +243,11 @@ pub struct SacConfig {
     pub batch_size: u32,
     /// Env steps acting uniformly at random before learning starts. Default 1000.
     pub warmup_steps: u64,
-    /// Gradient updates per env step once learning has started. Default 1.
+    /// Gradient updates every `update_every` env steps once learning has started. Default 1.
     pub updates_per_step: u32,
+    /// Env steps between rounds of `updates_per_step` updates (SB3's `train_freq`); above 1 it
+    /// trades sample efficiency for speed. Default 1.
+    pub update_every: u32,
     /// Adam step size of the actor and of the entropy temperature. Default 3e-4 (the paper).
     pub learning_rate: f64,
     /// Adam step size of the Q networks. Default 3e-4 (the paper; CleanRL uses 1e-3).
@@ -287,6 +290,7 @@ impl Default for SacConfig {
             batch_size: 128,
             warmup_steps: 1000,
             updates_per_step: 1,
+            update_every: 1,
             learning_rate: 3e-4,
             q_learning_rate: 3e-4,
             gamma: 0.9,
@@ -315,6 +319,7 @@ impl SacConfig {
             format!("{} is smaller than batch_size {}", self.buffer_size, self.batch_size)
         })?;
         check(self.updates_per_step >= 1, &f("updates_per_step"), || "must be at least 1".into())?;
+        check(self.update_every >= 1, &f("update_every"), || "must be at least 1".into())?;
         for (name, v) in [
             ("learning_rate", self.learning_rate),
             ("q_learning_rate", self.q_learning_rate),

@@ -229,7 +229,8 @@ impl Sac {
 
     /// Gradient updates due after the last observed step (0 during warm-up).
     pub fn updates_due(&self) -> u32 {
-        if self.warming_up() || self.replay.len() < self.cfg.batch_size as usize {
+        let on_beat = self.counters.env_steps.is_multiple_of(u64::from(self.cfg.update_every));
+        if self.warming_up() || self.replay.len() < self.cfg.batch_size as usize || !on_beat {
             0
         } else {
             self.cfg.updates_per_step

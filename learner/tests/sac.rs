@@ -70,6 +70,20 @@ fn warm_up_comes_first_and_updates_follow() {
 }
 
 #[test]
+fn update_every_spaces_the_rounds_of_updates() {
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let mut sac = Sac::new(SacConfig { update_every: 4, updates_per_step: 2, ..cfg() }, OD, AD, 3).unwrap();
+    fill(&mut sac, &mut rng, 50);
+    let mut due = Vec::new();
+    for _ in 0..8 {
+        fill(&mut sac, &mut rng, 1);
+        due.push(sac.updates_due());
+    }
+    // env steps 51..=58: rounds at 52 and 56.
+    assert_eq!(due, [0, 2, 0, 0, 0, 2, 0, 0]);
+}
+
+#[test]
 fn a_checkpoint_restores_every_network_and_the_replay() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let mut sac = Sac::new(cfg(), OD, AD, 3).unwrap();
