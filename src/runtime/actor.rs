@@ -332,6 +332,8 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
         std::fs::write(path, serde_json::to_string_pretty(&report)?)
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    // Let the last chunks leave the transmission queue before the session closes.
+    tokio::time::sleep(Duration::from_millis(300)).await;
     transport::close(session, net::CLOSE_TIMEOUT).await?;
     Ok(())
 }

@@ -176,6 +176,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
     let mut stopped = false;
     let mut stop_sent_at: Option<Instant> = None;
     let mut last_metrics = Instant::now();
+    let mut last_chunk = Instant::now();
     let mut trainer = Some(trainer);
     loop {
         let msg = tokio::select! {
@@ -194,6 +195,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
             stop_sent_at = Some(Instant::now());
         }
         if let Some(r) = msg {
+            last_chunk = Instant::now();
             match r.message {
                 Err(e) => books.undecodable(e.reason()),
                 Ok(c) => {
@@ -227,14 +229,16 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
                 .await?;
         }
         if let Some(t) = stop_sent_at {
-            // Drain what the actors still send after the stop, until they have left.
+            // Drain what the actors still send after the stop, until they have left and nothing
+            // has arrived for a while (their last chunks may trail their leaving).
             let actors_left = !live
                 .lock()
                 .expect("members lock")
                 .iter()
                 .any(|(k, alive)| *alive && k.contains("/member/actor/"));
-            if (actors_left && t.elapsed() > Duration::from_millis(500))
-                || t.elapsed() > Duration::from_secs(8)
+            let quiet = last_chunk.elapsed() > Duration::from_millis(700);
+            if (actors_left && quiet && t.elapsed() > Duration::from_millis(500))
+                || t.elapsed() > Duration::from_secs(10)
             {
                 break;
             }
