@@ -12,8 +12,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use mag_actor::env::{Env, VecEnv};
 use mag_discriminator::expert::ExpertSet;
-use mag_discriminator::gail::{DiscStats, Discriminator};
-use mag_learner::ppo::PpoStats;
+use mag_discriminator::gail::Discriminator;
 use mag_learner::sac::SacStats;
 use mag_learner::segment::Segment;
 use mag_protocol::checkpoint::{Checkpoint, CheckpointDir};
@@ -104,42 +103,6 @@ pub struct SyncRun<E: Env> {
     checkpoints: Option<CheckpointDir>,
 }
 
-fn ppo_stats(s: &PpoStats) -> Vec<(String, f64)> {
-    let mut m = vec![
-        ("policy_loss".to_string(), s.policy_loss),
-        ("value_loss".into(), s.value_loss),
-        ("entropy".into(), s.entropy),
-        ("approx_kl".into(), s.approx_kl),
-        ("clipfrac".into(), s.clipfrac),
-        ("grad_norm".into(), s.grad_norm),
-        ("learning_rate".into(), s.learning_rate),
-        ("epsilon".into(), s.epsilon),
-        ("beta".into(), s.beta),
-        ("minibatches".into(), f64::from(s.minibatches)),
-        ("kl_stopped".into(), f64::from(u8::from(s.kl_stopped))),
-        ("nonfinite_skipped".into(), f64::from(s.nonfinite_skipped)),
-    ];
-    for (name, v) in &s.explained_variance {
-        m.push((format!("explained_variance_{name}"), *v));
-    }
-    for (name, v) in &s.returns {
-        m.push((format!("returns_{name}"), *v));
-    }
-    m
-}
-
-fn disc_stats(s: &DiscStats) -> Vec<(String, f64)> {
-    vec![
-        ("disc_loss".to_string(), s.disc_loss),
-        ("disc_acc_expert".into(), s.disc_acc_expert),
-        ("disc_acc_policy".into(), s.disc_acc_policy),
-        ("d_expert_mean".into(), s.d_expert_mean),
-        ("d_policy_mean".into(), s.d_policy_mean),
-        ("gail_reward_mean".into(), s.gail_reward_mean),
-        ("gradient_penalty".into(), s.gradient_penalty),
-    ]
-}
-
 /// The discriminator's sections of a run checkpoint, as a checkpoint of its own.
 fn disc_checkpoint(ck: &Checkpoint) -> anyhow::Result<Checkpoint> {
     let config = String::from_utf8(ck.section(&format!("{DISC_PREFIX}config"))?.to_vec())
@@ -150,18 +113,6 @@ fn disc_checkpoint(ck: &Checkpoint) -> anyhow::Result<Checkpoint> {
         .filter_map(|(n, b)| n.strip_prefix(DISC_PREFIX).map(|n| (n.to_owned(), b.clone())))
         .collect();
     Ok(Checkpoint { updates: ck.updates, config, sections })
-}
-
-fn sac_stats(s: &SacStats) -> Vec<(String, f64)> {
-    vec![
-        ("q_loss".to_string(), s.q_loss),
-        ("actor_loss".into(), s.actor_loss),
-        ("alpha".into(), s.alpha),
-        ("alpha_loss".into(), s.alpha_loss),
-        ("entropy".into(), s.entropy),
-        ("q_mean".into(), s.q_mean),
-        ("nonfinite_skipped".into(), f64::from(s.nonfinite_skipped)),
-    ]
 }
 
 impl<E: Env> SyncRun<E> {
@@ -344,11 +295,11 @@ impl<E: Env> SyncRun<E> {
                         s.add_signal(&scored.rewards[at..at + n]);
                         at += n;
                     }
-                    disc_metrics = disc_stats(&disc.train(&obs, &actions)?);
+                    disc_metrics = disc.train(&obs, &actions)?.metrics();
                 }
                 let stats = ppo.update(&segs)?;
                 let c = ppo.counters();
-                let mut metrics = ppo_stats(&stats);
+                let mut metrics = stats.metrics();
                 metrics.extend(disc_metrics);
                 (c.updates, c.policy_version, metrics)
             }
@@ -362,7 +313,7 @@ impl<E: Env> SyncRun<E> {
                     last = sac.update()?;
                 }
                 let c = sac.counters();
-                (c.updates, c.policy_version, sac_stats(&last))
+                (c.updates, c.policy_version, last.metrics())
             }
         };
         self.policy = self.learner.snapshot()?;

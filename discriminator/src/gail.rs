@@ -23,7 +23,7 @@ use mag_learner::nets::{self, Mlp, matrix, values};
 use mag_learner::nonfinite::NonFinite;
 use mag_learner::normalizer::Normalizer;
 use mag_learner::state;
-use mag_protocol::checkpoint::{Checkpoint, CheckpointError};
+use mag_protocol::checkpoint::Checkpoint;
 use mag_protocol::snapshot::Activation;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -101,6 +101,21 @@ pub struct DiscStats {
     pub gradient_penalty: f64,
     pub steps: u32,
     pub nonfinite_skipped: u32,
+}
+
+impl DiscStats {
+    /// The statistics under their usual names, for metrics files and monitors.
+    pub fn metrics(&self) -> Vec<(String, f64)> {
+        vec![
+            ("disc_loss".to_string(), self.disc_loss),
+            ("disc_acc_expert".into(), self.disc_acc_expert),
+            ("disc_acc_policy".into(), self.disc_acc_policy),
+            ("d_expert_mean".into(), self.d_expert_mean),
+            ("d_policy_mean".into(), self.d_policy_mean),
+            ("gail_reward_mean".into(), self.gail_reward_mean),
+            ("gradient_penalty".into(), self.gradient_penalty),
+        ]
+    }
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
@@ -382,8 +397,7 @@ impl Discriminator {
     /// A discriminator continuing from `ck`, with the run's expert data and config (whose
     /// network must be the checkpoint's).
     pub fn resume(cfg: GailConfig, expert: ExpertSet, ck: &Checkpoint) -> Result<Self, LearnerError> {
-        let saved: GailConfig = toml::from_str(&ck.config)
-            .map_err(|e| CheckpointError::Section { section: "config".into(), problem: e.to_string() })?;
+        let saved: GailConfig = state::saved_config(ck)?;
         let st: DiscState = state::decode(ck.section("state")?, "state")?;
         state::same("observation size", st.obs_dim, expert.obs_dim)?;
         state::same("action size", st.act_dim, expert.act_dim)?;

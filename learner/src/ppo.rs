@@ -11,7 +11,7 @@ use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use mag_protocol::checkpoint::{Checkpoint, CheckpointError};
+use mag_protocol::checkpoint::Checkpoint;
 use mag_protocol::floats::Floats;
 use mag_protocol::snapshot::{Head, PolicySnapshot};
 use rand::SeedableRng;
@@ -99,6 +99,33 @@ pub struct PpoStats {
     pub kl_stopped: bool,
     pub nonfinite_skipped: u32,
     pub steps: usize,
+}
+
+impl PpoStats {
+    /// The statistics under their usual names, for metrics files and monitors.
+    pub fn metrics(&self) -> Vec<(String, f64)> {
+        let mut m = vec![
+            ("policy_loss".to_string(), self.policy_loss),
+            ("value_loss".into(), self.value_loss),
+            ("entropy".into(), self.entropy),
+            ("approx_kl".into(), self.approx_kl),
+            ("clipfrac".into(), self.clipfrac),
+            ("grad_norm".into(), self.grad_norm),
+            ("learning_rate".into(), self.learning_rate),
+            ("epsilon".into(), self.epsilon),
+            ("beta".into(), self.beta),
+            ("minibatches".into(), f64::from(self.minibatches)),
+            ("kl_stopped".into(), f64::from(u8::from(self.kl_stopped))),
+            ("nonfinite_skipped".into(), f64::from(self.nonfinite_skipped)),
+        ];
+        for (name, v) in &self.explained_variance {
+            m.push((format!("explained_variance_{name}"), *v));
+        }
+        for (name, v) in &self.returns {
+            m.push((format!("returns_{name}"), *v));
+        }
+        m
+    }
 }
 
 #[derive(Serialize, Deserialize)]
@@ -496,8 +523,7 @@ impl Ppo {
         signals: Vec<Signal>,
         ck: &Checkpoint,
     ) -> Result<Self, LearnerError> {
-        let saved: PpoConfig = toml::from_str(&ck.config)
-            .map_err(|e| CheckpointError::Section { section: "config".into(), problem: e.to_string() })?;
+        let saved: PpoConfig = state::saved_config(ck)?;
         let st: PpoState = state::decode(ck.section("state")?, "state")?;
         state::same("observation size", st.obs_dim, obs_dim)?;
         state::same("action size", st.act_dim, act_dim)?;

@@ -6,7 +6,7 @@ use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use mag_protocol::checkpoint::{Checkpoint, CheckpointError};
+use mag_protocol::checkpoint::Checkpoint;
 use mag_protocol::floats::Floats;
 use mag_protocol::snapshot::{Head, PolicySnapshot};
 use rand::{Rng, SeedableRng};
@@ -94,6 +94,21 @@ pub struct SacStats {
     pub entropy: f64,
     pub q_mean: f64,
     pub nonfinite_skipped: u32,
+}
+
+impl SacStats {
+    /// The statistics under their usual names, for metrics files and monitors.
+    pub fn metrics(&self) -> Vec<(String, f64)> {
+        vec![
+            ("q_loss".to_string(), self.q_loss),
+            ("actor_loss".into(), self.actor_loss),
+            ("alpha".into(), self.alpha),
+            ("alpha_loss".into(), self.alpha_loss),
+            ("entropy".into(), self.entropy),
+            ("q_mean".into(), self.q_mean),
+            ("nonfinite_skipped".into(), f64::from(self.nonfinite_skipped)),
+        ]
+    }
 }
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
@@ -412,8 +427,7 @@ impl Sac {
         act_dim: usize,
         ck: &Checkpoint,
     ) -> Result<Self, LearnerError> {
-        let saved: SacConfig = toml::from_str(&ck.config)
-            .map_err(|e| CheckpointError::Section { section: "config".into(), problem: e.to_string() })?;
+        let saved: SacConfig = state::saved_config(ck)?;
         let st: SacState = state::decode(ck.section("state")?, "state")?;
         state::same("observation size", st.obs_dim, obs_dim)?;
         state::same("action size", st.act_dim, act_dim)?;

@@ -48,6 +48,13 @@ pub fn decode<T: DeserializeOwned>(bytes: &[u8], section: &str) -> Result<T, Lea
     Ok(v)
 }
 
+/// The config a checkpoint was written with.
+pub fn saved_config<T: DeserializeOwned>(
+    ck: &mag_protocol::checkpoint::Checkpoint,
+) -> Result<T, LearnerError> {
+    toml::from_str(&ck.config).map_err(|e| section_error("config", e).into())
+}
+
 /// An error naming both values unless the checkpoint's `saved` equals the run's `wanted`.
 pub fn same<T: PartialEq + std::fmt::Display>(what: &str, saved: T, wanted: T) -> Result<(), LearnerError> {
     if saved == wanted {

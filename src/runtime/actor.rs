@@ -185,6 +185,7 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
     let mut actions = vec![0.0; k * ad];
     let mut scratch = Scratch::default();
     let mut obs_before = Vec::with_capacity(k * od);
+    let mut log_probs = vec![0.0f32; k];
     let mut totals = Totals::default();
     let mut running = vec![0.0f64; k];
     let started = Instant::now();
@@ -199,7 +200,6 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
             raw.resize(k * policy.out_width(), 0.0);
             policy.head_outputs(&obs_before, &mut raw, &mut scratch);
             let ow = policy.out_width();
-            let mut log_probs = vec![0.0f32; k];
             for i in 0..k {
                 log_probs[i] = policy.sample_from(
                     &raw[i * ow..(i + 1) * ow],

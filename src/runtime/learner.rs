@@ -434,18 +434,7 @@ fn train_loop(mut ctx: TrainCtx) -> anyhow::Result<Counts> {
                 let Learner::Ppo(ppo) = &mut ctx.learner else { unreachable!() };
                 let st = ppo.update(&segs)?;
                 pending = Counts::default();
-                row.extend([
-                    ("policy_loss".to_string(), st.policy_loss),
-                    ("value_loss".into(), st.value_loss),
-                    ("entropy".into(), st.entropy),
-                    ("approx_kl".into(), st.approx_kl),
-                    ("clipfrac".into(), st.clipfrac),
-                    ("learning_rate".into(), st.learning_rate),
-                    ("epsilon".into(), st.epsilon),
-                ]);
-                for (n, v) in &st.explained_variance {
-                    row.push((format!("explained_variance_{n}"), *v));
-                }
+                row.extend(st.metrics());
                 metrics_row = Some(row);
             }
             Learner::Sac(sac) => {
