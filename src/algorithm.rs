@@ -2,6 +2,7 @@
 //! in-process run and the learner process drive.
 
 use mag_discriminator::config::TerminationRemedy;
+use mag_discriminator::expert::ExpertSet;
 use mag_learner::ppo::{Ppo, Signal};
 use mag_learner::sac::Sac;
 use mag_protocol::checkpoint::{Checkpoint, CheckpointKind};
@@ -15,19 +16,33 @@ pub enum Learner {
 }
 
 impl Learner {
-    /// A fresh learner for `cfg`'s algorithm.
-    pub fn new(cfg: &RunConfig, obs_dim: usize, act_dim: usize) -> anyhow::Result<Self> {
+    /// A fresh learner for `cfg`'s algorithm; `expert` feeds PPO's behavioural-cloning term
+    /// when `ppo.bc_strength` is above 0.
+    pub fn new(
+        cfg: &RunConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        expert: Option<&ExpertSet>,
+    ) -> anyhow::Result<Self> {
         Ok(if cfg.algorithm.on_policy() {
-            Learner::Ppo(Box::new(Ppo::new(cfg.ppo.clone(), obs_dim, act_dim, signals(cfg), cfg.seed)?))
+            let ppo = Ppo::new(cfg.ppo.clone(), obs_dim, act_dim, signals(cfg), cfg.seed)?;
+            Learner::Ppo(Box::new(with_demonstrations(cfg, ppo, expert)?))
         } else {
             Learner::Sac(Box::new(Sac::new(cfg.sac.clone(), obs_dim, act_dim, cfg.seed)?))
         })
     }
 
     /// The learner of checkpoint `ck`, which must fit `cfg`.
-    pub fn resume(cfg: &RunConfig, obs_dim: usize, act_dim: usize, ck: &Checkpoint) -> anyhow::Result<Self> {
+    pub fn resume(
+        cfg: &RunConfig,
+        obs_dim: usize,
+        act_dim: usize,
+        ck: &Checkpoint,
+        expert: Option<&ExpertSet>,
+    ) -> anyhow::Result<Self> {
         Ok(if cfg.algorithm.on_policy() {
-            Learner::Ppo(Box::new(Ppo::resume(cfg.ppo.clone(), obs_dim, act_dim, signals(cfg), ck)?))
+            let ppo = Ppo::resume(cfg.ppo.clone(), obs_dim, act_dim, signals(cfg), ck)?;
+            Learner::Ppo(Box::new(with_demonstrations(cfg, ppo, expert)?))
         } else {
             Learner::Sac(Box::new(Sac::resume(cfg.sac.clone(), obs_dim, act_dim, ck)?))
         })
@@ -65,6 +80,14 @@ impl Learner {
             Learner::Sac(s) => s.counters().env_steps,
         }
     }
+}
+
+fn with_demonstrations(cfg: &RunConfig, mut ppo: Ppo, expert: Option<&ExpertSet>) -> anyhow::Result<Ppo> {
+    if cfg.ppo.bc_strength > 0.0 {
+        let e = expert.ok_or_else(|| anyhow::anyhow!("ppo.bc_strength needs expert demonstrations"))?;
+        ppo.set_demonstrations(e.obs.clone(), e.actions.clone())?;
+    }
+    Ok(ppo)
 }
 
 /// The reward signals of a PPO run: the extrinsic reward, and GAIL's when it is used.

@@ -96,14 +96,14 @@ fn print_report(r: &EvalReport) {
 }
 
 /// The Monte Carlo tracking test of a trained policy at the end of a run: prints one line and
-/// returns the report as JSON for the run's summary.
+/// returns the report as JSON for the run's summary, with the trace of the first episode.
 pub fn final_evaluation(
     scene: &Scene,
     snapshot: mag_protocol::snapshot::PolicySnapshot,
     episodes: u32,
     steps: u32,
     seed: u64,
-) -> anyhow::Result<serde_json::Value> {
+) -> anyhow::Result<(serde_json::Value, mag_actor::eval::Trace)> {
     use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
     let cfg = scene.auv()?;
     let mut policy = mag_actor::snapshot_policy::SnapshotPolicy::new(
@@ -113,12 +113,15 @@ pub fn final_evaluation(
         AUV_ACT_DIM,
     )
     .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (report, _) =
+    let (report, mut traces) =
         evaluate(cfg, scene.config_hash(), &mut policy, EvalSettings { episodes, steps, seed })?;
     let t = &report.pooled.tracking;
-    eprintln!(
+    tracing::info!(
         "evaluation: d {:.3} m, Var_d {:.3}, collisions {}, capture rate {:.2}",
-        t.mean_distance, t.var_distance, t.collisions, report.pooled.capture_rate
+        t.mean_distance,
+        t.var_distance,
+        t.collisions,
+        report.pooled.capture_rate
     );
-    Ok(serde_json::to_value(&report)?)
+    Ok((serde_json::to_value(&report)?, traces.swap_remove(0)))
 }

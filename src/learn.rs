@@ -11,10 +11,10 @@ use clap::Args;
 use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
 use mag_actor::config::SceneConfig;
 use mag_actor::env::Env;
-use mag_actor::eval::Spread;
+use mag_actor::eval::{Spread, Trace};
 use mag_actor::expert::{Expert, ExpertConfig};
 use mag_actor::pendulum::Pendulum;
-use mag_actor::rollout::record;
+use mag_actor::rollout::{Recording, record};
 use mag_actor::scene::Scene;
 use mag_discriminator::expert::ExpertSet;
 use mag_protocol::snapshot::{PolicySnapshot, Scratch};
@@ -66,50 +66,72 @@ pub fn run(a: LearnArgs) -> anyhow::Result<()> {
     };
     let cfg = RunConfig::load_with(&a.config, &o)?;
     let scene = Scene::load(&cfg.scene)?;
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let eval = (a.eval_episodes > 0).then_some(Eval { episodes: a.eval_episodes, steps: a.eval_steps });
+    learn(&cfg, &scene, &a.out, eval, Progress::Print)?;
+    println!("wrote {}", a.out.join("summary.json").display());
+    Ok(())
+}
+
+/// The final tracking test of a run: episodes of `steps` steps from seed `cfg.seed + 1000`.
+#[derive(Debug, Clone, Copy)]
+pub struct Eval {
+    pub episodes: u32,
+    pub steps: u32,
+}
+
+/// Whether a run prints a progress line every few seconds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    Print,
+    Quiet,
+}
+
+/// Trains `cfg` in the run folder `out` (resuming from its checkpoints), evaluates the final
+/// policy and writes `summary.json`. Returns the summary and, in AUV scenes, the first
+/// evaluation episode's trace.
+pub fn learn(
+    cfg: &RunConfig,
+    scene: &Scene,
+    out: &Path,
+    eval: Option<Eval>,
+    progress: Progress,
+) -> anyhow::Result<(serde_json::Value, Option<Trace>)> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let k = cfg.envs as usize;
-    let summary = match &scene {
+    let (summary, trace) = match scene {
         Scene::Auv(sc) => {
             let model = AuvModel::new(sc);
             let envs = (0..k).map(|_| AuvEnv::new(model.clone(), Mode::Training)).collect();
             let expert =
-                if cfg.algorithm.uses_gail() { Some(expert_set(&cfg, &scene, sc, &a.out)?) } else { None };
-            let run = train(&cfg, envs, expert, &a.out)?;
-            let mut summary = run.1;
-            if a.eval_episodes > 0 {
-                summary["evaluation"] = crate::eval::final_evaluation(
-                    &scene,
-                    run.0,
-                    a.eval_episodes,
-                    a.eval_steps,
-                    cfg.seed + 1000,
-                )?;
+                if cfg.algorithm.uses_gail() { Some(expert_set(cfg, scene, sc, out)?) } else { None };
+            let (policy, mut summary) = train(cfg, envs, expert, out, progress)?;
+            let mut trace = None;
+            if let Some(e) = eval {
+                let (report, first) =
+                    crate::eval::final_evaluation(scene, policy, e.episodes, e.steps, cfg.seed + 1000)?;
+                summary["evaluation"] = report;
+                trace = Some(first);
             }
-            summary
+            (summary, trace)
         }
         Scene::Pendulum(pc) => {
             let envs = (0..k).map(|_| Pendulum::new(pc.clone())).collect();
             anyhow::ensure!(!cfg.algorithm.uses_gail(), "pendulum has no expert: use ppo or sac");
-            let (policy, mut summary) = train(&cfg, envs, None, &a.out)?;
-            if a.eval_episodes > 0 {
-                let returns = deterministic_returns(
-                    &policy,
-                    Pendulum::new(pc.clone()),
-                    a.eval_episodes,
-                    cfg.seed + 1000,
-                )?;
+            let (policy, mut summary) = train(cfg, envs, None, out, progress)?;
+            if let Some(e) = eval {
+                let returns =
+                    deterministic_returns(&policy, Pendulum::new(pc.clone()), e.episodes, cfg.seed + 1000)?;
                 let s = Spread::of(returns.iter().copied());
                 println!("evaluation: mean return {:.1} over {} episodes", s.mean, returns.len());
                 summary["evaluation"] = json!({ "episodes": returns.len(), "return": s });
             }
-            summary
+            (summary, None)
         }
     };
-    let path = a.out.join("summary.json");
+    let path = out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
         .with_context(|| format!("writing {}", path.display()))?;
-    println!("wrote {}", path.display());
-    Ok(())
+    Ok((summary, trace))
 }
 
 /// Trains to `cfg.steps`, writing metrics, checkpoints and the policy; returns the policy and
@@ -119,6 +141,7 @@ fn train<E: Env>(
     envs: Vec<E>,
     expert: Option<ExpertSet>,
     out: &Path,
+    progress: Progress,
 ) -> anyhow::Result<(PolicySnapshot, serde_json::Value)> {
     std::fs::write(out.join("config.toml"), cfg.to_toml())?;
     let mut run = SyncRun::new(cfg.clone(), envs, expert, Some(out.join("checkpoints")))?;
@@ -150,7 +173,7 @@ fn train<E: Env>(
             header = true;
         }
         write_row(&mut csv, &rec, &window)?;
-        if last_print.elapsed().as_secs_f64() > 2.0 {
+        if progress == Progress::Print && last_print.elapsed().as_secs_f64() > 2.0 {
             last_print = Instant::now();
             let rate = (run.env_steps() - start_steps) as f64 / start.elapsed().as_secs_f64();
             eprintln!(
@@ -215,9 +238,15 @@ pub fn expert_set(cfg: &RunConfig, scene: &Scene, sc: &SceneConfig, out: &Path) 
         let path = out.join("expert.magdemo");
         if !path.exists() {
             let mut expert = Expert::new(sc, ExpertConfig::default());
-            let demos = record(sc, scene.config_hash(), &mut expert, cfg.demo_episodes, cfg.seed ^ 0xde70)?;
+            let rec = Recording {
+                episodes: cfg.demo_episodes,
+                seed: cfg.seed ^ 0xde70,
+                mode: cfg.demo_mode.env_mode(sc),
+                noise: cfg.demo_noise,
+            };
+            let demos = record(sc, scene.config_hash(), &mut expert, rec)?;
             demos.write(&path)?;
-            eprintln!(
+            tracing::info!(
                 "recorded {} expert steps ({} episodes) into {}",
                 demos.len(),
                 cfg.demo_episodes,

@@ -8,6 +8,7 @@ mod bench_protocol;
 mod bench_runtime;
 mod demo;
 mod eval;
+mod experiment;
 mod inspect;
 mod learn;
 mod plot;
@@ -36,6 +37,8 @@ enum Command {
     Inspect(inspect::InspectArgs),
     /// Train in one process, synchronously (no Zenoh): reproducible, resumable.
     Learn(learn::LearnArgs),
+    /// Reproduce the paper's experiments: every algorithm in every scene, Tables 1-4 and figures.
+    Experiment(experiment::ExperimentArgs),
     /// Train with actor, learner and discriminator processes on one machine (embedded Zenoh).
     Train(runtime::train::TrainArgs),
     /// An actor process: environments acting with the current policy.
@@ -76,6 +79,7 @@ fn main() -> std::process::ExitCode {
         Command::Eval(a) => eval::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Learn(a) => learn::run(a),
+        Command::Experiment(a) => experiment::run(a),
         Command::Train(a) => block_on(runtime::train::run(a)),
         Command::Actor(a) => block_on(runtime::actor::run(a)),
         Command::Learner(a) => block_on(runtime::learner::run(a)),

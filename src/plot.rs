@@ -25,6 +25,42 @@ pub fn line_chart(
     y_label: &str,
     series: &[Series],
 ) -> anyhow::Result<()> {
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    draw_lines(&root, title, x_label, y_label, series, 22)?;
+    root.present()?;
+    Ok(())
+}
+
+/// A grid of line charts, `cols` wide, one per panel (title, series).
+pub fn line_grid(
+    path: &Path,
+    cols: usize,
+    x_label: &str,
+    y_label: &str,
+    panels: &[(String, Vec<Series>)],
+) -> anyhow::Result<()> {
+    let rows = panels.len().div_ceil(cols).max(1);
+    let root = BitMapBackend::new(path, (520 * cols as u32, 300 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    for (area, (title, series)) in root.split_evenly((rows, cols)).iter().zip(panels) {
+        draw_lines(area, title, x_label, y_label, series, 16)?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+fn draw_lines<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+    font: u32,
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
     let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
     for p in series.iter().flat_map(|s| &s.points) {
         x0 = x0.min(p.0);
@@ -36,13 +72,11 @@ pub fn line_chart(
         (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
     }
     let pad = ((y1 - y0) * 0.05).max(1e-3);
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", font))
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(56)
         .build_cartesian_2d(x0..x1.max(x0 + 1e-3), (y0 - pad)..(y1 + pad))?;
     chart.configure_mesh().x_desc(x_label).y_desc(y_label).draw()?;
     for s in series {
@@ -53,12 +87,11 @@ pub fn line_chart(
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
     }
     chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
-    root.present()?;
     Ok(())
 }
 
-const AUV: RGBColor = RGBColor(31, 119, 180);
-const TARGET: RGBColor = RGBColor(214, 39, 40);
+pub const AUV: RGBColor = RGBColor(31, 119, 180);
+pub const TARGET: RGBColor = RGBColor(214, 39, 40);
 
 /// Figures of one tracking episode: `x.png`, `y.png`, `distance.png`, `path.png`.
 pub fn episode_figures(
@@ -104,14 +137,46 @@ pub fn episode_figures(
 }
 
 fn top_down(path: &Path, scene: &SceneConfig, trace: &Trace, policy: &str) -> anyhow::Result<()> {
-    let half = (scene.pool.size / 2.0) as f32;
     let root = BitMapBackend::new(path, (700, 700)).into_drawing_area();
     root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(format!("Paths, {} in {}", policy, scene.name), ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(50)
+    draw_paths(&root, scene, trace, &format!("Paths, {} in {}", policy, scene.name), 22)?;
+    root.present()?;
+    Ok(())
+}
+
+/// A grid of top-down views, `cols` wide, one per (title, trace).
+pub fn path_grid(
+    path: &Path,
+    scene: &SceneConfig,
+    cols: usize,
+    panels: &[(String, &Trace)],
+) -> anyhow::Result<()> {
+    let rows = panels.len().div_ceil(cols).max(1);
+    let root = BitMapBackend::new(path, (420 * cols as u32, 420 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    for (area, (title, trace)) in root.split_evenly((rows, cols)).iter().zip(panels) {
+        draw_paths(area, scene, trace, title, 16)?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+fn draw_paths<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    scene: &SceneConfig,
+    trace: &Trace,
+    title: &str,
+    font: u32,
+) -> anyhow::Result<()>
+where
+    DB::ErrorType: 'static,
+{
+    let half = (scene.pool.size / 2.0) as f32;
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", font))
+        .margin(10)
+        .x_label_area_size(36)
+        .y_label_area_size(46)
         .build_cartesian_2d(-half..half, -half..half)?;
     chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").draw()?;
     for o in &scene.obstacles {
@@ -134,6 +199,5 @@ fn top_down(path: &Path, scene: &SceneConfig, trace: &Trace, policy: &str) -> an
         }
     }
     chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
-    root.present()?;
     Ok(())
 }

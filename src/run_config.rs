@@ -34,6 +34,26 @@ impl Algorithm {
     }
 }
 
+/// What the recorded expert episodes show.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum DemoMode {
+    /// Training episodes of eq. (11): each ends at the capture.
+    Training,
+    /// The task of the tracking test: the expert reaches the target and keeps following it
+    /// until the training step limit, so the demonstrations also show what to do after a capture.
+    Tracking,
+}
+
+impl DemoMode {
+    pub fn env_mode(self, sc: &mag_actor::config::SceneConfig) -> mag_actor::auv_env::Mode {
+        match self {
+            DemoMode::Training => mag_actor::auv_env::Mode::Training,
+            DemoMode::Tracking => mag_actor::auv_env::Mode::Tracking { steps: sc.episode.max_steps },
+        }
+    }
+}
+
 /// One training run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -65,6 +85,13 @@ pub struct RunConfig {
     /// Expert episodes recorded when `demos` is empty. Default 20.
     #[serde(default = "default_demo_episodes")]
     pub demo_episodes: u32,
+    /// `tracking` or `training`: what the recorded expert episodes show. Default `tracking`.
+    #[serde(default = "default_demo_mode")]
+    pub demo_mode: DemoMode,
+    /// Standard deviation of the noise added to the expert's actions while recording (the
+    /// recorded action stays the expert's; see `mag demo --noise`). Default 0.
+    #[serde(default)]
+    pub demo_noise: f32,
     /// PPO hyperparameters (`ppo`, `gail`, `mag`); `max_steps` 0 means the run's `steps`.
     #[serde(default)]
     pub ppo: PpoConfig,
@@ -93,6 +120,9 @@ fn default_checkpoint_every() -> u64 {
 }
 fn default_demo_episodes() -> u32 {
     20
+}
+fn default_demo_mode() -> DemoMode {
+    DemoMode::Tracking
 }
 
 /// Command-line values that replace the config's top-level ones.
@@ -151,6 +181,10 @@ impl RunConfig {
         anyhow::ensure!(self.checkpoint_every >= 1, "checkpoint_every: must be at least 1");
         if self.algorithm.on_policy() {
             self.ppo.validate("ppo")?;
+            anyhow::ensure!(
+                self.ppo.bc_strength == 0.0 || self.algorithm.uses_gail(),
+                "ppo.bc_strength: behavioural cloning needs demonstrations, which only gail and mag runs have"
+            );
         } else {
             self.sac.validate("sac")?;
         }
@@ -159,6 +193,11 @@ impl RunConfig {
             anyhow::ensure!(
                 self.demo_episodes >= 1 || !self.demos.is_empty(),
                 "demo_episodes: must be at least 1"
+            );
+            anyhow::ensure!(
+                self.demo_noise.is_finite() && (0.0..=2.0).contains(&self.demo_noise),
+                "demo_noise: {} is not in [0, 2]",
+                self.demo_noise
             );
         }
         Ok(())

@@ -145,7 +145,7 @@ impl<E: Env> SyncRun<E> {
                 }
                 tracing::info!("resuming from {}", l.path.display());
                 let ck = l.checkpoint;
-                let learner = Learner::resume(&cfg, od, ad, &ck)?;
+                let learner = Learner::resume(&cfg, od, ad, &ck, expert.as_ref())?;
                 let disc = match expert {
                     Some(e) if cfg.algorithm.uses_gail() => {
                         Some(Discriminator::resume(cfg.gail.clone(), e, &disc_checkpoint(&ck)?)?)
@@ -167,7 +167,7 @@ impl<E: Env> SyncRun<E> {
                 (learner, disc, venv, state)
             }
             None => {
-                let learner = Learner::new(&cfg, od, ad)?;
+                let learner = Learner::new(&cfg, od, ad, expert.as_ref())?;
                 let disc = match expert {
                     Some(e) if cfg.algorithm.uses_gail() => {
                         Some(Discriminator::new(cfg.gail.clone(), e, cfg.seed ^ 0xd15c)?)

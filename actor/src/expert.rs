@@ -569,6 +569,12 @@ impl Policy for Expert {
         self.last = Some((sit.vehicle, act, a));
         action[..2].copy_from_slice(&a);
     }
+
+    fn executed(&mut self, action: &[f32]) {
+        if let Some(last) = &mut self.last {
+            last.2 = [action[0], action[1]];
+        }
+    }
 }
 
 #[cfg(test)]

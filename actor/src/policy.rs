@@ -8,4 +8,7 @@ pub trait Policy {
     fn reset(&mut self) {}
     /// Writes the action for `obs` into `action`.
     fn act(&mut self, obs: &[f32], action: &mut [f32]);
+    /// Told the action the environment really ran when it differs from the one `act` gave
+    /// (demonstrations recorded with injected noise), for policies that predict from it.
+    fn executed(&mut self, _action: &[f32]) {}
 }

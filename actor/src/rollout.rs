@@ -1,7 +1,11 @@
-//! Rollouts that record demonstrations: the expert's training-mode episodes, step by step.
+//! Rollouts that record demonstrations: the expert's episodes, step by step.
 
 use mag_protocol::demo::{DemoHeader, DemoProblem, Demonstrations};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
 
 use crate::auv_env::{AuvEnv, AuvModel, Mode};
 use crate::config::SceneConfig;
@@ -15,18 +19,40 @@ pub enum RecordError {
     Env(#[from] EnvError),
     #[error(transparent)]
     Demo(#[from] DemoProblem),
+    #[error("demonstration noise {0} is not a finite standard deviation >= 0")]
+    BadNoise(f32),
 }
 
-/// Records `episodes` training-mode episodes of `policy`; episode i starts from
-/// `episode_seed(seed, 0, i)`. Each step stores the observation the action was taken in.
+/// How demonstrations are recorded.
+#[derive(Debug, Clone, Copy)]
+pub struct Recording {
+    pub episodes: u32,
+    /// Episode i starts from `episode_seed(seed, 0, i)`; the noise is drawn from it too.
+    pub seed: u64,
+    pub mode: Mode,
+    /// Standard deviation of Gaussian noise added to every action before the environment runs
+    /// it (clamped to [-1, 1]); the demonstration keeps the policy's own action. Noise drives
+    /// the vehicle off the expert's path so the demonstrations also show how it recovers, which
+    /// a cloned policy needs once its own errors take it there (DART, Laskey et al. 2017). 0 for
+    /// none.
+    pub noise: f32,
+}
+
+/// Records episodes of `policy`. Each step stores the observation the action was taken in and
+/// the policy's action.
 pub fn record(
     scene: &SceneConfig,
     scene_hash: u64,
     policy: &mut dyn Policy,
-    episodes: u32,
-    seed: u64,
+    rec: Recording,
 ) -> Result<Demonstrations, RecordError> {
-    let mut env = AuvEnv::new(AuvModel::new(scene), Mode::Training);
+    let Recording { episodes, seed, mode, noise } = rec;
+    if !(noise.is_finite() && noise >= 0.0) {
+        return Err(RecordError::BadNoise(noise));
+    }
+    let normal = Normal::new(0.0f32, noise).map_err(|_| RecordError::BadNoise(noise))?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973);
+    let mut env = AuvEnv::new(AuvModel::new(scene), mode);
     let mut demos = Demonstrations::new(DemoHeader {
         obs_dim: AUV_OBS_DIM,
         act_dim: AUV_ACT_DIM,
@@ -36,12 +62,18 @@ pub fn record(
     let mut obs = vec![0.0f32; AUV_OBS_DIM];
     let mut next = vec![0.0f32; AUV_OBS_DIM];
     let mut action = [0.0f32; AUV_ACT_DIM];
+    let mut run = [0.0f32; AUV_ACT_DIM];
     for i in 0..episodes {
         env.reset(episode_seed(seed, 0, u64::from(i)), &mut obs)?;
         policy.reset();
         loop {
             policy.act(&obs, &mut action);
-            let step = env.step(&action, &mut next)?;
+            run.copy_from_slice(&action);
+            if noise > 0.0 {
+                run.iter_mut().for_each(|a| *a = (*a + normal.sample(&mut rng)).clamp(-1.0, 1.0));
+                policy.executed(&run);
+            }
+            let step = env.step(&run, &mut next)?;
             demos.push(&obs, &action, step.reward, step.terminated, step.truncated)?;
             if step.done() {
                 break;

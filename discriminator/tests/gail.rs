@@ -4,7 +4,7 @@
 use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
 use mag_actor::env::Env;
 use mag_actor::expert::{Expert, ExpertConfig};
-use mag_actor::rollout::record;
+use mag_actor::rollout::{Recording, record};
 use mag_actor::scene::Scene;
 use mag_discriminator::config::GailConfig;
 use mag_discriminator::expert::ExpertSet;
@@ -36,7 +36,13 @@ fn expert_against_random_policy_is_told_apart_above_90_percent_within_500_steps(
     let scene = Scene::load("scene1").unwrap();
     let cfg = scene.auv().unwrap();
     let mut expert = Expert::new(cfg, ExpertConfig::default());
-    let demos = record(cfg, scene.config_hash(), &mut expert, 10, 1).unwrap();
+    let demos = record(
+        cfg,
+        scene.config_hash(),
+        &mut expert,
+        Recording { episodes: 10, seed: 1, mode: Mode::Training, noise: 0.0 },
+    )
+    .unwrap();
     let mut set =
         ExpertSet { obs_dim: AUV_OBS_DIM, act_dim: AUV_ACT_DIM, obs: Vec::new(), actions: Vec::new() };
     set.add(std::path::Path::new("memory"), &demos, scene.config_hash()).unwrap();
@@ -82,7 +88,13 @@ fn demonstrations_of_another_scene_or_shape_are_refused_with_the_file_named() {
     let scene2 = Scene::load("scene2").unwrap();
     let cfg2 = scene2.auv().unwrap();
     let mut expert = Expert::new(cfg2, ExpertConfig::default());
-    let demos = record(cfg2, scene2.config_hash(), &mut expert, 1, 1).unwrap();
+    let demos = record(
+        cfg2,
+        scene2.config_hash(),
+        &mut expert,
+        Recording { episodes: 1, seed: 1, mode: Mode::Training, noise: 0.0 },
+    )
+    .unwrap();
     let path = dir.join("scene2.magdemo");
     demos.write(&path).unwrap();
     let scene1 = Scene::load("scene1").unwrap();

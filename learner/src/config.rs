@@ -143,6 +143,11 @@ pub struct PpoConfig {
     pub mean_gain: f64,
     /// Non-finite losses or gradients in a row after which the learner stops. Default 10.
     pub max_nonfinite: u32,
+    /// Weight of the behavioural-cloning term mean((mu(s_E) - a_E)^2) over a minibatch of
+    /// expert pairs, as many as `batch_size`, added to every minibatch's loss (ML-Agents'
+    /// `behavioral_cloning.strength`, held constant). `0` turns it off; above 0 the learner needs
+    /// demonstrations. Default 0.
+    pub bc_strength: f64,
     /// Policy network.
     pub policy: NetConfig,
     /// Critic network (one value head per reward signal).
@@ -176,6 +181,7 @@ impl Default for PpoConfig {
             init_log_std: 0.0,
             mean_gain: 0.2,
             max_nonfinite: 10,
+            bc_strength: 0.0,
             policy: NetConfig::default(),
             critic: NetConfig::default(),
         }
@@ -210,6 +216,7 @@ impl PpoConfig {
             ("value_coef", self.value_coef),
             ("kl_delta", self.kl_delta),
             ("max_grad_norm", self.max_grad_norm),
+            ("bc_strength", self.bc_strength),
         ] {
             check(v.is_finite() && v >= 0.0, &f(name), || format!("{v} must be finite and >= 0"))?;
         }

@@ -20,6 +20,8 @@ pub enum LearnerError {
     NonFinite(u32),
     #[error("the network weights are not finite; they are neither exported nor saved")]
     NonFiniteWeights,
+    #[error("bc_strength is {0} but the learner was given no demonstrations")]
+    NoDemonstrations(f64),
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
 }

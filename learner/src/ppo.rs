@@ -14,8 +14,8 @@ use burn::prelude::*;
 use mag_protocol::checkpoint::Checkpoint;
 use mag_protocol::floats::Floats;
 use mag_protocol::snapshot::{Head, PolicySnapshot};
-use rand::SeedableRng;
 use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -91,6 +91,8 @@ pub struct PpoStats {
     /// Per signal, the mean value target (discounted return estimate) over the buffer.
     pub returns: Vec<(String, f64)>,
     pub grad_norm: f64,
+    /// Mean behavioural-cloning loss over the minibatches (0 when it is off).
+    pub bc_loss: f64,
     pub learning_rate: f64,
     pub epsilon: f64,
     pub beta: f64,
@@ -111,6 +113,7 @@ impl PpoStats {
             ("approx_kl".into(), self.approx_kl),
             ("clipfrac".into(), self.clipfrac),
             ("grad_norm".into(), self.grad_norm),
+            ("bc_loss".into(), self.bc_loss),
             ("learning_rate".into(), self.learning_rate),
             ("epsilon".into(), self.epsilon),
             ("beta".into(), self.beta),
@@ -152,6 +155,13 @@ pub struct Ppo {
     normalizer: Normalizer,
     counters: Counters,
     rng: ChaCha8Rng,
+    demos: Option<Demos>,
+}
+
+/// Expert pairs for the behavioural-cloning term, raw (normalised when used).
+struct Demos {
+    obs: Vec<f32>,
+    actions: Vec<f32>,
 }
 
 /// The buffer turned into training rows.
@@ -192,7 +202,31 @@ impl Ppo {
             params,
             counters: Counters::default(),
             rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5050_4f00),
+            demos: None,
         })
+    }
+
+    /// Gives the learner the expert pairs its behavioural-cloning term imitates
+    /// (`bc_strength`): `obs` holds raw observations row by row, `actions` the expert's actions.
+    /// They are not checkpointed; a resumed learner is given them again.
+    pub fn set_demonstrations(&mut self, obs: Vec<f32>, actions: Vec<f32>) -> Result<(), LearnerError> {
+        let n = obs.len() / self.obs_dim;
+        if n == 0 || obs.len() != n * self.obs_dim {
+            return Err(LearnerError::Shape {
+                what: "demonstration obs",
+                found: obs.len(),
+                expected: n.max(1) * self.obs_dim,
+            });
+        }
+        if actions.len() != n * self.act_dim {
+            return Err(LearnerError::Shape {
+                what: "demonstration actions",
+                found: actions.len(),
+                expected: n * self.act_dim,
+            });
+        }
+        self.demos = Some(Demos { obs, actions });
+        Ok(())
     }
 
     pub fn config(&self) -> &PpoConfig {
@@ -244,6 +278,10 @@ impl Ppo {
         if n < bs {
             return Err(LearnerError::Shape { what: "update buffer steps", found: n, expected: bs });
         }
+        let bc = self.cfg.bc_strength;
+        if bc > 0.0 && self.demos.is_none() {
+            return Err(LearnerError::NoDemonstrations(bc));
+        }
         let progress = self.progress();
         let sched = self.cfg.schedule;
         let lr = sched.at(self.cfg.learning_rate, self.cfg.learning_rate_end, progress);
@@ -262,8 +300,8 @@ impl Ppo {
         let (od, ad, ns) = (self.obs_dim, self.act_dim, self.signals.len());
         let mut order: Vec<usize> = (0..n).collect();
         let per_epoch = n / bs;
-        let (mut sum_pl, mut sum_vl, mut sum_kl, mut sum_cf, mut sum_gn, mut taken) =
-            (0.0, 0.0, 0.0, 0.0, 0.0, 0u32);
+        let (mut sum_pl, mut sum_vl, mut sum_kl, mut sum_cf, mut sum_gn, mut sum_bc, mut taken) =
+            (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0u32);
         'epochs: for _ in 0..self.cfg.epochs {
             order.shuffle(&mut self.rng);
             for mb in 0..per_epoch {
@@ -310,8 +348,18 @@ impl Ppo {
                     err.mean()
                 };
                 let entropy = log_std.add_scalar(0.5 + 0.5 * LN_2PI).sum();
-                let loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
+                let mut loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
                     - entropy.mul_scalar(beta);
+                let bc_loss = match &self.demos {
+                    Some(demos) if bc > 0.0 => {
+                        let len = demos.actions.len() / ad;
+                        let picks: Vec<usize> = (0..bs).map(|_| self.rng.random_range(0..len)).collect();
+                        let l = self.bc_loss(demos, &picks);
+                        loss = loss + l.clone().mul_scalar(bc);
+                        Some(l)
+                    }
+                    _ => None,
+                };
 
                 let (r, lr_vals) = (values(ratio), values(log_ratio));
                 let kl = r.iter().zip(&lr_vals).map(|(r, l)| f64::from((r - 1.0) - l)).sum::<f64>()
@@ -340,6 +388,9 @@ impl Ppo {
                 sum_kl += kl;
                 sum_cf += clipfrac;
                 sum_gn += norm;
+                if let Some(l) = bc_loss {
+                    sum_bc += f64::from(l.into_scalar::<f32>());
+                }
                 taken += 1;
             }
         }
@@ -352,6 +403,7 @@ impl Ppo {
         stats.approx_kl = sum_kl / f64::from(taken + u32::from(stats.kl_stopped)).max(1.0);
         stats.clipfrac = sum_cf / f64::from(taken + u32::from(stats.kl_stopped)).max(1.0);
         stats.grad_norm = sum_gn / k;
+        stats.bc_loss = sum_bc / k;
         stats.minibatches = taken;
         stats.entropy =
             values(self.model.log_std.val()).iter().map(|ls| f64::from(ls + 0.5 + 0.5 * LN_2PI)).sum();
@@ -359,6 +411,22 @@ impl Ppo {
         self.counters.updates += 1;
         self.counters.policy_version += 1;
         Ok(stats)
+    }
+
+    /// mean((mu(s_E) - a_E)^2) over the expert pairs `picks`.
+    fn bc_loss(&self, demos: &Demos, picks: &[usize]) -> Tensor<1> {
+        let (od, ad, bs) = (self.obs_dim, self.act_dim, picks.len());
+        let (mut raw, mut act) = (Vec::with_capacity(bs * od), Vec::with_capacity(bs * ad));
+        for &i in picks {
+            raw.extend_from_slice(&demos.obs[i * od..(i + 1) * od]);
+            act.extend_from_slice(&demos.actions[i * ad..(i + 1) * ad]);
+        }
+        let mut obs = Vec::with_capacity(bs * od);
+        self.normalizer.normalize_into(&raw, &mut obs);
+        let d = &self.device;
+        let m = &self.model;
+        let mean = m.mean.forward(m.policy.forward(matrix(obs, bs, od, d), self.cfg.policy.activation));
+        (mean - matrix(act, bs, ad, d)).powi_scalar(2).mean()
     }
 
     /// Normalised rows, old log-probs and values, and GAE targets, with the buffer statistics.

@@ -2,7 +2,7 @@
 //! right way, non-finite inputs are skipped and counted, checkpoints round-trip and refuse
 //! what does not fit.
 
-use mag_learner::config::{NetConfig, PpoConfig, RatioClip};
+use mag_learner::config::{NetConfig, PpoConfig, RatioClip, Schedule};
 use mag_learner::error::LearnerError;
 use mag_learner::ppo::{Ppo, Signal};
 use mag_learner::segment::Segment;
@@ -201,4 +201,44 @@ fn the_same_seed_gives_the_same_weights_even_with_other_threads_initialising() {
         assert_eq!(same, &results[0].0);
         assert_ne!(same, other);
     }
+}
+
+#[test]
+fn behavioural_cloning_pulls_the_policy_mean_to_the_expert_actions() {
+    let mut rng = ChaCha8Rng::seed_from_u64(8);
+    // The expert's action is a fixed function of the observation.
+    let expert = |o: &[f32]| [((o[0] - 3.0) * 0.3).tanh(), -((o[1] - 3.0) * 0.2).tanh()];
+    let demo_obs: Vec<f32> =
+        (0..512 * OD).map(|i| rng.random_range(-2.0..2.0) * (i % OD + 1) as f32 + 3.0).collect();
+    let demo_act: Vec<f32> = demo_obs.chunks(OD).flat_map(expert).collect();
+    let error = |ppo: &Ppo| {
+        let m = ppo.mean_actions(&demo_obs);
+        m.iter().zip(&demo_act).map(|(a, b)| f64::from((a - b).powi(2))).sum::<f64>() / m.len() as f64
+    };
+    let run = |bc_strength: f64, rng: &mut ChaCha8Rng| {
+        let c = PpoConfig { bc_strength, learning_rate: 1e-3, schedule: Schedule::Constant, ..cfg() };
+        let mut ppo = Ppo::new(c, OD, AD, extrinsic(), 1).unwrap();
+        ppo.set_demonstrations(demo_obs.clone(), demo_act.clone()).unwrap();
+        let mut bc_loss = Vec::new();
+        for _ in 0..15 {
+            let s = random_segment(rng, 256);
+            bc_loss.push(ppo.update(&[s]).unwrap().bc_loss);
+        }
+        (error(&ppo), bc_loss)
+    };
+    let (with_bc, losses) = run(5.0, &mut rng.clone());
+    let (without, off) = run(0.0, &mut rng);
+    assert!(with_bc < 0.3 * without, "BC error {with_bc} vs {without} without BC");
+    assert!(losses.last().unwrap() < &losses[0], "{losses:?}");
+    assert!(off.iter().all(|l| *l == 0.0), "no BC loss is reported when it is off: {off:?}");
+}
+
+#[test]
+fn behavioural_cloning_without_demonstrations_is_an_error() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let mut ppo = Ppo::new(PpoConfig { bc_strength: 1.0, ..cfg() }, OD, AD, extrinsic(), 1).unwrap();
+    let e = ppo.update(&[random_segment(&mut rng, 256)]).unwrap_err();
+    assert!(matches!(e, LearnerError::NoDemonstrations(_)), "{e}");
+    let e = ppo.set_demonstrations(vec![0.0; 3 * OD], vec![0.0; 2 * AD]).unwrap_err();
+    assert!(e.to_string().contains("demonstration actions"), "{e}");
 }

@@ -85,6 +85,11 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
 
     // The learner itself, resumed when its folder holds a checkpoint.
     let ckdir = CheckpointDir::new(a.out.join("checkpoints"), Learner::kind(&cfg), 2);
+    let expert = if cfg.ppo.bc_strength > 0.0 && cfg.algorithm.on_policy() {
+        Some(crate::learn::expert_set(&cfg, &scene, scene.auv()?, &a.out)?)
+    } else {
+        None
+    };
     let (od, ad) = (AUV_OBS_DIM, AUV_ACT_DIM);
     let (learner, books) = match ckdir.load_latest()? {
         Some(l) => {
@@ -93,13 +98,13 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
             }
             tracing::info!("learner resumes from {}", l.path.display());
             let ck = l.checkpoint;
-            let learner = Learner::resume(&cfg, od, ad, &ck)?;
+            let learner = Learner::resume(&cfg, od, ad, &ck, expert.as_ref())?;
             let books: Books =
                 serde_json::from_slice(ck.section("books")?).context("checkpoint section 'books'")?;
             (learner, books)
         }
         None => {
-            let learner = Learner::new(&cfg, od, ad)?;
+            let learner = Learner::new(&cfg, od, ad, expert.as_ref())?;
             (learner, Books::default())
         }
     };

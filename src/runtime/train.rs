@@ -352,7 +352,7 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     if a.eval_episodes > 0 && !interrupted && !a.sample_only {
         let snap = PolicySnapshot::load(&out.join("policy.magpol"))?;
         summary["evaluation"] =
-            crate::eval::final_evaluation(&scene, snap, a.eval_episodes, a.eval_steps, cfg.seed + 1000)?;
+            crate::eval::final_evaluation(&scene, snap, a.eval_episodes, a.eval_steps, cfg.seed + 1000)?.0;
     }
     let path = out.join("summary.json");
     std::fs::write(&path, serde_json::to_string_pretty(&summary)?)?;

@@ -1,0 +1,223 @@
+//! `mag experiment`: the paper's comparison (section 4) in one command. Trains every run of a
+//! suite in its own folder (`<out>/runs/<algorithm>-<scene>-<steps>k-seed<n>`), evaluates each
+//! trained policy and the expert with the Monte Carlo tracking test, and writes `report.md` with
+//! Tables 1-4 and the figures. A run whose folder holds `summary.json` is done and is not redone;
+//! an interrupted run resumes from its newest checkpoint, so the command can be stopped and
+//! started again at any point.
+
+mod figures;
+mod paper;
+mod report;
+mod results;
+mod suite;
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, mpsc};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use mag_actor::eval::{EvalSettings, evaluate};
+use mag_actor::expert::{Expert, ExpertConfig};
+use mag_actor::scene::Scene;
+
+use crate::learn::{Eval, Progress};
+pub use suite::Suite;
+use suite::{Spec, algorithm_label};
+
+#[derive(Args, Debug)]
+pub struct ExperimentArgs {
+    /// `paper`: the paper's lengths (about an hour on 2 cores with 3 seeds); `quick`: a first
+    /// look in a few minutes.
+    #[arg(long, value_enum, default_value = "paper")]
+    suite: Suite,
+    /// Seeds per run (1..=N).
+    #[arg(long, default_value_t = 3)]
+    seeds: u64,
+    /// Scenes, built-in names or scene TOML files; the short runs use the first two.
+    #[arg(long = "scene", default_values_t = ["scene1".to_string(), "scene2".to_string(), "scene3".to_string()])]
+    scenes: Vec<String>,
+    /// Report folder. Default `reports/<suite>`.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Runs trained at the same time (each on one thread). Default: the number of cores.
+    #[arg(long)]
+    jobs: Option<usize>,
+}
+
+/// One unit of work: a training run, or the expert's tracking test in a scene for a seed.
+#[derive(Debug, Clone)]
+enum Job {
+    Run(Box<Spec>),
+    Expert { scene: String, scene_name: String, seed: u64 },
+}
+
+impl Job {
+    fn folder(&self, out: &Path) -> PathBuf {
+        match self {
+            Job::Run(s) => s.folder(out),
+            Job::Expert { scene_name, seed, .. } => expert_folder(out, scene_name, *seed),
+        }
+    }
+
+    fn label(&self) -> String {
+        match self {
+            Job::Run(s) => format!(
+                "{} {} {}k seed {}",
+                algorithm_label(s.algorithm),
+                s.scene_name,
+                s.steps / 1000,
+                s.seed
+            ),
+            Job::Expert { scene_name, seed, .. } => format!("expert {scene_name} seed {seed}"),
+        }
+    }
+
+    fn cost(&self) -> f64 {
+        match self {
+            Job::Run(s) => s.cost(),
+            Job::Expert { .. } => 30.0,
+        }
+    }
+}
+
+pub fn expert_folder(out: &Path, scene_name: &str, seed: u64) -> PathBuf {
+    out.join("expert").join(format!("{scene_name}-seed{seed}"))
+}
+
+/// The file that marks a finished job.
+pub const SUMMARY: &str = "summary.json";
+/// The first tracking-test episode, step by step, for the figures.
+pub const TRACE: &str = "trace.csv";
+
+pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
+    anyhow::ensure!((1..=100).contains(&a.seeds), "--seeds: {} is not in 1..=100", a.seeds);
+    anyhow::ensure!(!a.scenes.is_empty(), "--scene: give at least one scene");
+    let out = a.out.clone().unwrap_or_else(|| PathBuf::from("reports").join(a.suite.name()));
+    let jobs_n = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    anyhow::ensure!((1..=256).contains(&jobs_n), "--jobs: {jobs_n} is not in 1..=256");
+    let mut scenes = Vec::new();
+    for s in &a.scenes {
+        let scene = Scene::load(s)?;
+        let name =
+            scene.auv().with_context(|| format!("--scene {s}: experiments need AUV scenes"))?.name.clone();
+        anyhow::ensure!(
+            !scenes.iter().any(|(_, n)| *n == name),
+            "--scene {s}: a scene named '{name}' is already in the suite"
+        );
+        scenes.push((s.clone(), name));
+    }
+    let specs = suite::plan(a.suite, &scenes, a.seeds)?;
+    let len = a.suite.lengths();
+    let mut all: Vec<Job> = Vec::new();
+    for (scene, scene_name) in &scenes {
+        for seed in 1..=a.seeds {
+            all.push(Job::Expert { scene: scene.clone(), scene_name: scene_name.clone(), seed });
+        }
+    }
+    all.extend(specs.iter().cloned().map(|s| Job::Run(Box::new(s))));
+    let mut pending: Vec<Job> =
+        all.iter().filter(|j| !j.folder(&out).join(SUMMARY).exists()).cloned().collect();
+    pending.sort_by(|x, y| y.cost().total_cmp(&x.cost()));
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    println!(
+        "suite {}: {} jobs, {} already done, {} to run on {} threads, into {}",
+        a.suite.name(),
+        all.len(),
+        all.len() - pending.len(),
+        pending.len(),
+        jobs_n,
+        out.display()
+    );
+
+    let started = Instant::now();
+    let total = pending.len();
+    let queue = Arc::new(Mutex::new(VecDeque::from(pending)));
+    let (tx, rx) = mpsc::channel::<(String, f64, anyhow::Result<String>)>();
+    let mut workers = Vec::new();
+    for _ in 0..jobs_n.min(total.max(1)) {
+        let (queue, tx, out) = (queue.clone(), tx.clone(), out.clone());
+        workers.push(std::thread::spawn(move || {
+            loop {
+                let job = queue.lock().expect("queue lock").pop_front();
+                let Some(job) = job else { break };
+                let t = Instant::now();
+                let r = run_job(&job, &out, len);
+                if tx.send((job.label(), t.elapsed().as_secs_f64(), r)).is_err() {
+                    break;
+                }
+            }
+        }));
+    }
+    drop(tx);
+    let mut failed = Vec::new();
+    for (done, (label, secs, r)) in rx.iter().enumerate() {
+        let elapsed = started.elapsed().as_secs_f64();
+        let left = elapsed / (done + 1) as f64 * (total - done - 1) as f64;
+        match r {
+            Ok(what) => println!(
+                "[{:>3}/{total}] {label}: {what} ({secs:.0} s; {:.0} s elapsed, about {:.0} s left)",
+                done + 1,
+                elapsed,
+                left
+            ),
+            Err(e) => {
+                println!("[{:>3}/{total}] {label}: FAILED: {e:#}", done + 1);
+                failed.push(label);
+            }
+        }
+    }
+    for w in workers {
+        let _ = w.join();
+    }
+    let wall = started.elapsed().as_secs_f64();
+    let res = results::collect(&out, &specs, &scenes, a.seeds)?;
+    let path = report::write(&out, a.suite, &res, wall)?;
+    println!("wrote {} ({:.0} s for the runs of this invocation)", path.display(), wall);
+    anyhow::ensure!(
+        failed.is_empty(),
+        "{} jobs failed: {}; run the command again to retry them",
+        failed.len(),
+        failed.join(", ")
+    );
+    Ok(())
+}
+
+/// Runs one job to completion in its folder; returns a one-line result.
+fn run_job(job: &Job, out: &Path, len: suite::Lengths) -> anyhow::Result<String> {
+    let dir = job.folder(out);
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    match job {
+        Job::Run(spec) => {
+            let scene = Scene::load(&spec.scene)?;
+            let eval = Eval { episodes: len.eval_episodes, steps: len.eval_steps };
+            let (summary, trace) = crate::learn::learn(&spec.cfg, &scene, &dir, Some(eval), Progress::Quiet)?;
+            if let Some(t) = trace {
+                results::write_trace(&dir.join(TRACE), &t)?;
+            }
+            let p = &summary["evaluation"]["pooled"];
+            Ok(format!(
+                "d {:.2} m, CV {}, training reward mean {:.3}, {:.0} s training",
+                p["mean_distance"].as_f64().unwrap_or(f64::NAN),
+                p["collisions"],
+                summary["training_reward"]["mean"].as_f64().unwrap_or(f64::NAN),
+                summary["wall_time_s"].as_f64().unwrap_or(f64::NAN)
+            ))
+        }
+        Job::Expert { scene, seed, .. } => {
+            let scene = Scene::load(scene)?;
+            let cfg = scene.auv()?;
+            let mut expert = Expert::new(cfg, ExpertConfig::default());
+            let settings =
+                EvalSettings { episodes: len.eval_episodes, steps: len.eval_steps, seed: seed + 1000 };
+            let (report, traces) = evaluate(cfg, scene.config_hash(), &mut expert, settings)?;
+            results::write_trace(&dir.join(TRACE), &traces[0])?;
+            let path = dir.join(SUMMARY);
+            let summary = serde_json::json!({ "evaluation": report });
+            std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
+                .with_context(|| format!("writing {}", path.display()))?;
+            Ok(format!("d {:.2} m", report.pooled.tracking.mean_distance))
+        }
+    }
+}

@@ -1,0 +1,355 @@
+//! `report.md`: Tables 1-4 with the paper's numbers beside them, the figures, the checks of the
+//! paper's claims, and the departures from the paper. Cells are mean +- standard deviation over
+//! the seeds that finished; a cell with unfinished seeds says how many are missing.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+
+use super::figures;
+use super::paper;
+use super::results::{Cell, Outcome, Results};
+use super::suite::{ALGORITHMS, SHORT_ALGORITHMS, Suite, algorithm_label};
+use crate::run_config::Algorithm;
+
+/// Wall-clock time spent by the invocations that ran jobs, kept across resumptions.
+const TIMING: &str = "timing.json";
+
+/// d of MAG may be at most this many times the expert's (the issue's bar).
+const D_RATIO_BAR: f64 = 1.25;
+
+fn mean_std(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len() as f64;
+    let m = xs.iter().sum::<f64>() / n;
+    let v = if xs.len() > 1 { xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (m, v.sqrt())
+}
+
+/// "m ± s" with `p` decimals, or "-" when there is nothing.
+fn ms(xs: &[f64], p: usize) -> String {
+    let xs: Vec<f64> = xs.iter().copied().filter(|x| x.is_finite()).collect();
+    if xs.is_empty() {
+        return "-".into();
+    }
+    let (m, s) = mean_std(&xs);
+    if xs.len() == 1 { format!("{m:.p$}") } else { format!("{m:.p$} ± {s:.p$}") }
+}
+
+fn of(o: &[Outcome], f: impl Fn(&Outcome) -> f64) -> Vec<f64> {
+    o.iter().map(f).collect()
+}
+
+fn missing_note(c: Option<&Cell>) -> String {
+    match c {
+        Some(c) if !c.missing.is_empty() => {
+            format!(" ({} of {} seeds missing)", c.missing.len(), c.missing.len() + c.outcomes.len())
+        }
+        _ => String::new(),
+    }
+}
+
+fn outcomes(c: Option<&Cell>) -> &[Outcome] {
+    c.map_or(&[], |c| c.outcomes.as_slice())
+}
+
+pub fn write(out: &Path, suite: Suite, r: &Results, invocation_s: f64) -> anyhow::Result<PathBuf> {
+    let timing_path = out.join(TIMING);
+    let mut timing: Vec<f64> = std::fs::read_to_string(&timing_path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_default();
+    if invocation_s > 1.0 {
+        timing.push(invocation_s);
+    }
+    std::fs::write(&timing_path, serde_json::to_string(&timing)?)
+        .with_context(|| format!("writing {}", timing_path.display()))?;
+    let figs = figures::draw(out, r).context("drawing the figures")?;
+    let len = suite.lengths();
+    let (long, short) = (len.long, len.short);
+    let mut md = String::new();
+    let w = &mut md;
+    writeln!(w, "# mag experiment --suite {}\n", suite.name())?;
+    writeln!(
+        w,
+        "Every algorithm trained {long} env steps in every scene, and PPO, GAIL and MAG also {short} steps in \
+         the first two scenes, over seeds 1..={}. Each trained policy and the expert took the Monte Carlo \
+         tracking test: {} episodes x {} steps from random starts (test seed 1000 + run seed), nothing \
+         ending the episode. Cells are mean ± standard deviation over seeds; the expert's row is the \
+         reference. The paper's own numbers follow each table.\n",
+        r.seeds, len.eval_episodes, len.eval_steps
+    )?;
+    let total = timing.iter().fold(0.0, |a, b| a + b);
+    writeln!(
+        w,
+        "Wall-clock time of the suite: {:.0} s ({:.1} min) over {} invocation(s), on {} cores.\n",
+        total,
+        total / 60.0,
+        timing.len(),
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    )?;
+
+    checks(w, r, long, short)?;
+    table1(w, r, long)?;
+    table2(w, r, long)?;
+    tracking_table(w, r, long, true, &ALGORITHMS)?;
+    tracking_table(w, r, short, false, &SHORT_ALGORITHMS)?;
+    writeln!(w, "## Figures\n")?;
+    for (title, file) in &figs {
+        writeln!(w, "### {title}\n\n![{title}]({file})\n")?;
+    }
+    writeln!(w, "{}", DEPARTURES)?;
+    let path = out.join("report.md");
+    std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
+fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<()> {
+    writeln!(w, "## Which of the paper's claims held here\n")?;
+    let d = |a: Algorithm, s: &str, steps: u64| -> Option<f64> {
+        let o = outcomes(r.cell(a, s, steps));
+        (!o.is_empty()).then(|| mean_std(&of(o, |o| o.tracking.d)).0)
+    };
+    let expert_d = |s: &str| -> Option<f64> {
+        let o = r.expert(s);
+        (!o.is_empty()).then(|| mean_std(&of(o, |o| o.tracking.d)).0)
+    };
+    for s in r.scenes.iter().take(2) {
+        if let (Some(m), Some(e)) = (d(Algorithm::Mag, s, long), expert_d(s)) {
+            let ratio = m / e;
+            writeln!(
+                w,
+                "- MAG's d in {s} at {long} steps is {m:.3} m, {ratio:.2} x the expert's {e:.3} m: {} the bar of {D_RATIO_BAR} x.",
+                if ratio <= D_RATIO_BAR { "within" } else { "**not within**" }
+            )?;
+        }
+    }
+    if let Some(s3) = r.scenes.get(2) {
+        let o = outcomes(r.cell(Algorithm::Mag, s3, long));
+        if !o.is_empty() {
+            let per: Vec<String> = o.iter().map(|o| format!("{}", o.tracking.collisions)).collect();
+            let worst = o.iter().map(|o| o.tracking.collisions).fold(0.0, f64::max);
+            writeln!(
+                w,
+                "- MAG's collision violations in {s3} (per seed): {}; {} the bar of 0 or 1.",
+                per.join(", "),
+                if worst <= 1.0 { "within" } else { "**above**" }
+            )?;
+        }
+    }
+    for (steps, algs) in [(long, &ALGORITHMS[..]), (short, &SHORT_ALGORITHMS[..])] {
+        for s in &r.scenes {
+            let mut ranked: Vec<(Algorithm, f64)> =
+                algs.iter().filter_map(|&a| d(a, s, steps).map(|v| (a, v))).collect();
+            if ranked.len() < 2 {
+                continue;
+            }
+            ranked.sort_by(|x, y| x.1.total_cmp(&y.1));
+            let order: Vec<String> =
+                ranked.iter().map(|(a, v)| format!("{} {v:.2}", algorithm_label(*a))).collect();
+            let verdict = if ranked[0].0 == Algorithm::Mag { "held" } else { "**did not hold**" };
+            writeln!(
+                w,
+                "- Paper: MAG tracks closest ({s}, {steps} steps). Here, by d in m: {}; the claim {verdict}.",
+                order.join(" < ")
+            )?;
+        }
+    }
+    for s in r.scenes.iter().take(2) {
+        let var = |a: Algorithm| {
+            let o = outcomes(r.cell(a, s, long));
+            let v: Vec<f64> = of(o, |o| o.reward.var).into_iter().filter(|v| v.is_finite()).collect();
+            (!v.is_empty()).then(|| mean_std(&v).0)
+        };
+        if let (Some(m), Some(p), Some(q)) = (var(Algorithm::Mag), var(Algorithm::Ppo), var(Algorithm::Sac)) {
+            let held = m < p && m < q;
+            writeln!(
+                w,
+                "- Paper: MAG's training reward varies less than PPO's and SAC's ({s}). Here R_var is MAG {m:.4}, \
+                 PPO {p:.4}, SAC {q:.4}; the claim {}.",
+                if held { "held" } else { "**did not hold**" }
+            )?;
+        }
+    }
+    writeln!(w)?;
+    Ok(())
+}
+
+fn table1(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
+    writeln!(w, "## Table 1: reward during training ({long} steps)\n")?;
+    writeln!(
+        w,
+        "Returns of the training episodes (eq. 11): max, min, mean and variance over every episode of a run, \
+         then mean ± std over seeds. Expert: its test episodes cut as training cuts them.\n"
+    )?;
+    for s in &r.scenes {
+        writeln!(
+            w,
+            "**{s}**\n\n| | R_max | R_min | R_ave | R_var | training capture rate |\n|---|---|---|---|---|---|"
+        )?;
+        for &a in &ALGORITHMS {
+            let c = r.cell(a, s, long);
+            let o = outcomes(c);
+            writeln!(
+                w,
+                "| {}{} | {} | {} | {} | {} | {} |",
+                algorithm_label(a),
+                missing_note(c),
+                ms(&of(o, |o| o.reward.max), 4),
+                ms(&of(o, |o| o.reward.min), 4),
+                ms(&of(o, |o| o.reward.mean), 4),
+                ms(&of(o, |o| o.reward.var), 4),
+                ms(&of(o, |o| o.reward.capture_rate), 3)
+            )?;
+        }
+        let e = r.expert(s);
+        writeln!(
+            w,
+            "| Expert | {} | {} | {} | {} | - |\n",
+            ms(&of(e, |o| o.reward.max), 4),
+            ms(&of(e, |o| o.reward.min), 4),
+            ms(&of(e, |o| o.reward.mean), 4),
+            ms(&of(e, |o| o.reward.var), 4)
+        )?;
+    }
+    writeln!(
+        w,
+        "Paper, Table 1 (scenes 1 and 2):\n\n| | S1 R_max | S1 R_min | S1 R_ave | S1 R_var | S2 R_max | S2 R_min | S2 R_ave | S2 R_var |\n|---|---|---|---|---|---|---|---|---|"
+    )?;
+    for &a in &ALGORITHMS {
+        let (p1, p2) = (paper::table1(a, 0).unwrap_or_default(), paper::table1(a, 1).unwrap_or_default());
+        let cells: Vec<String> = p1.iter().chain(&p2).map(|v| format!("{v}")).collect();
+        writeln!(w, "| {} | {} |", algorithm_label(a), cells.join(" | "))?;
+    }
+    writeln!(w)?;
+    Ok(())
+}
+
+fn table2(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
+    writeln!(w, "## Table 2: training time and collision violations ({long} steps)\n")?;
+    writeln!(
+        w,
+        "Time: wall-clock seconds of the training loop of one run on one core (runs share the machine two at \
+         a time), without recording demonstrations and the test. CV: obstacle contacts begun during the \
+         tracking test, per run.\n"
+    )?;
+    let head: Vec<&str> = ALGORITHMS.iter().map(|a| algorithm_label(*a)).collect();
+    writeln!(w, "| | scene | {} | Expert |\n|---|---|{}---|", head.join(" | "), "---|".repeat(head.len()))?;
+    for s in &r.scenes {
+        let cells: Vec<String> = ALGORITHMS
+            .iter()
+            .map(|&a| ms(&of(outcomes(r.cell(a, s, long)), |o| o.time_s.unwrap_or(f64::NAN)), 1))
+            .collect();
+        writeln!(w, "| Time (s) | {s} | {} | - |", cells.join(" | "))?;
+    }
+    for s in r.scenes.iter().skip(2) {
+        let cells: Vec<String> = ALGORITHMS
+            .iter()
+            .map(|&a| ms(&of(outcomes(r.cell(a, s, long)), |o| o.tracking.collisions), 2))
+            .collect();
+        writeln!(
+            w,
+            "| CV | {s} | {} | {} |",
+            cells.join(" | "),
+            ms(&of(r.expert(s), |o| o.tracking.collisions), 2)
+        )?;
+    }
+    writeln!(w, "\nPaper, Table 2:\n\n| | scene | PPO | SAC | GAIL | MAG |\n|---|---|---|---|---|---|")?;
+    for k in 0..3 {
+        let cells: Vec<String> =
+            ALGORITHMS.iter().map(|&a| format!("{}", paper::table2_time(a, k).unwrap_or(f64::NAN))).collect();
+        writeln!(w, "| Time (s) | scene {} | {} |", k + 1, cells.join(" | "))?;
+    }
+    let cv: Vec<String> = ALGORITHMS.iter().map(|&a| paper::table2_cv(a).to_string()).collect();
+    writeln!(w, "| CV | scene 3 | {} |\n", cv.join(" | "))?;
+    Ok(())
+}
+
+fn tracking_table(
+    w: &mut String,
+    r: &Results,
+    steps: u64,
+    long: bool,
+    algs: &[Algorithm],
+) -> anyhow::Result<()> {
+    let n = if long { 3 } else { 4 };
+    writeln!(w, "## Table {n}: tracking after {steps} training steps\n")?;
+    writeln!(
+        w,
+        "d and Var_d (eqs. 13, 14) over all test steps; mean coordinates (m) of AUV (x_a, y_a) and target \
+         (x_g, y_g). Capture rate: fraction of test episodes in which the AUV came within the capture distance.\n"
+    )?;
+    let scenes: Vec<&String> =
+        if long { r.scenes.iter().collect() } else { r.scenes.iter().take(2).collect() };
+    for s in scenes {
+        let head: Vec<&str> = algs.iter().map(|a| algorithm_label(*a)).collect();
+        writeln!(
+            w,
+            "**{s}**\n\n| | {} | Expert |\n|---|{}---|",
+            head.join(" | "),
+            "---|".repeat(head.len())
+        )?;
+        let rows: [(&str, &Field); 7] = [
+            ("d (m)", &|o| o.tracking.d),
+            ("Var_d", &|o| o.tracking.var_d),
+            ("x_a", &|o| o.tracking.auv[0]),
+            ("y_a", &|o| o.tracking.auv[1]),
+            ("x_g", &|o| o.tracking.target[0]),
+            ("y_g", &|o| o.tracking.target[1]),
+            ("capture rate", &|o| o.tracking.capture_rate),
+        ];
+        for (name, f) in rows {
+            let cells: Vec<String> =
+                algs.iter().map(|&a| ms(&of(outcomes(r.cell(a, s, steps)), f), 3)).collect();
+            writeln!(w, "| {name} | {} | {} |", cells.join(" | "), ms(&of(r.expert(s), f), 3))?;
+        }
+        let notes: Vec<String> =
+            algs.iter().map(|&a| missing_note(r.cell(a, s, steps))).filter(|m| !m.is_empty()).collect();
+        if !notes.is_empty() {
+            writeln!(w, "\nUnfinished:{}", notes.join(","))?;
+        }
+        writeln!(w)?;
+    }
+    let palgs: Vec<Algorithm> = algs.iter().copied().filter(|a| *a != Algorithm::Sac).collect();
+    writeln!(
+        w,
+        "Paper, Table {n}:\n\n| | {} | {} |\n|---|{}",
+        palgs.iter().map(|a| format!("S1 {}", algorithm_label(*a))).collect::<Vec<_>>().join(" | "),
+        palgs.iter().map(|a| format!("S2 {}", algorithm_label(*a))).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(2 * palgs.len())
+    )?;
+    for (k, name) in ["d", "Var_d", "x_a", "y_a", "x_g", "y_g"].iter().enumerate() {
+        let mut cells = Vec::new();
+        for sc in 0..2 {
+            for &a in &palgs {
+                cells.push(paper::tracking(a, sc, long).map_or("-".into(), |v| format!("{}", v[k])));
+            }
+        }
+        writeln!(w, "| {name} | {} |", cells.join(" | "))?;
+    }
+    writeln!(w)?;
+    Ok(())
+}
+
+/// One number of an outcome, for a table row.
+type Field = dyn Fn(&Outcome) -> f64;
+
+/// What differs from the paper, and why.
+const DEPARTURES: &str = "## Departures from the paper\n\n\
+- Simulator: the paper's Unity scenes are replaced by a 3-DOF REMUS-100 model (Prestero 2001 coefficients) \
+  in a 25 m pool; the vehicle cannot brake or reverse and turns with a radius of about 6 m, so the target's \
+  loop has rounded corners (radius 6 m) and a capture is a centre distance of 1 m. The paper's d values \
+  (about 1 m) come from a vehicle that can hold position next to the target; ours are not comparable in \
+  absolute terms, which is why the expert is the reference row.\n\
+- Expert: a model-predictive guidance controller written for this simulator (`actor/src/expert.rs`); the \
+  paper does not describe its demonstrations. They are recorded as tracking episodes (the expert keeps \
+  following the target after reaching it, up to the training step limit of 1000 steps), since the test \
+  measures exactly that.\n\
+- Behavioural cloning: GAIL and MAG add ML-Agents' behavioural-cloning term (`ppo.bc_strength`) on the same \
+  demonstrations; GAIL's reward alone did not teach station keeping within 100,000 steps (see the issue notes).\n\
+- Memory: the paper's LSTM (memory 256, sequence length 64) is not used; all policies are feed-forward \
+  2-layer MLPs of the paper's widths.\n\
+- SAC: gradient updates every `sac.update_every` env steps as the config says (the paper does not give a \
+  training frequency), to keep the suite within an hour on 2 cores.\n\
+- Seeds: the paper reports one run per cell; here cells are mean ± std over seeds.\n\
+- Training time: measured on one CPU core per run, not the paper's GPU.\n";

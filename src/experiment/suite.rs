@@ -1,0 +1,188 @@
+//! Which runs a suite holds: every algorithm in every scene at the paper's long training length,
+//! and PPO, GAIL and MAG in the first two scenes at its short one (section 4.3), each over a
+//! number of seeds. The algorithms' configs are the shipped `configs/runs/*-scene1.toml`, which
+//! carry the paper's hyperparameters; the suite sets scene, steps and seed.
+
+use std::path::{Path, PathBuf};
+
+use crate::run_config::{Algorithm, RunConfig};
+
+/// The algorithms compared, in table order.
+pub const ALGORITHMS: [Algorithm; 4] = [Algorithm::Ppo, Algorithm::Sac, Algorithm::Gail, Algorithm::Mag];
+
+/// The algorithms the paper also trains at the short length (Table 4).
+pub const SHORT_ALGORITHMS: [Algorithm; 3] = [Algorithm::Ppo, Algorithm::Gail, Algorithm::Mag];
+
+/// A named set of runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Suite {
+    /// The paper's lengths: 100,000 and 20,000 env steps, evaluated over 10 x 2000 steps.
+    Paper,
+    /// A first look in a few minutes: 6,144 and 2,048 steps, evaluated over 2 x 500 steps.
+    Quick,
+}
+
+/// The lengths and test size of a suite.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lengths {
+    /// Env steps of every algorithm's run (the paper's 100,000).
+    pub long: u64,
+    /// Env steps of the short runs (the paper's 20,000).
+    pub short: u64,
+    /// Tracking-test episodes per trained policy.
+    pub eval_episodes: u32,
+    /// Steps per tracking-test episode.
+    pub eval_steps: u32,
+    /// Expert episodes recorded as demonstrations for GAIL and MAG.
+    pub demo_episodes: u32,
+}
+
+impl Suite {
+    pub fn lengths(self) -> Lengths {
+        match self {
+            Suite::Paper => Lengths {
+                long: 100_000,
+                short: 20_000,
+                eval_episodes: 10,
+                eval_steps: 2000,
+                demo_episodes: 20,
+            },
+            Suite::Quick => {
+                Lengths { long: 6144, short: 2048, eval_episodes: 2, eval_steps: 500, demo_episodes: 3 }
+            }
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Suite::Paper => "paper",
+            Suite::Quick => "quick",
+        }
+    }
+}
+
+/// One training run of the suite.
+#[derive(Debug, Clone)]
+pub struct Spec {
+    pub algorithm: Algorithm,
+    /// Scene as given (built-in name or path).
+    pub scene: String,
+    /// The scene's own name, for folders and tables.
+    pub scene_name: String,
+    pub steps: u64,
+    pub seed: u64,
+    pub cfg: RunConfig,
+}
+
+impl Spec {
+    /// The run's folder under the suite's `runs/`.
+    pub fn folder(&self, out: &Path) -> PathBuf {
+        out.join("runs").join(format!(
+            "{}-{}-{}k-seed{}",
+            algorithm_name(self.algorithm),
+            self.scene_name,
+            self.steps / 1000,
+            self.seed
+        ))
+    }
+
+    /// A rough cost in core-seconds, for starting the longest runs first.
+    pub fn cost(&self) -> f64 {
+        let per_step = match self.algorithm {
+            Algorithm::Sac => 1.0 / 150.0 / f64::from(self.cfg.sac.update_every.max(1)),
+            _ => 1.0 / 5000.0,
+        };
+        self.steps as f64 * per_step
+    }
+}
+
+pub fn algorithm_name(a: Algorithm) -> &'static str {
+    match a {
+        Algorithm::Ppo => "ppo",
+        Algorithm::Sac => "sac",
+        Algorithm::Gail => "gail",
+        Algorithm::Mag => "mag",
+    }
+}
+
+pub fn algorithm_label(a: Algorithm) -> &'static str {
+    match a {
+        Algorithm::Ppo => "PPO",
+        Algorithm::Sac => "SAC",
+        Algorithm::Gail => "GAIL",
+        Algorithm::Mag => "MAG",
+    }
+}
+
+/// The shipped config of an algorithm, as text.
+pub fn base_config(a: Algorithm) -> &'static str {
+    match a {
+        Algorithm::Ppo => include_str!("../../configs/runs/ppo-scene1.toml"),
+        Algorithm::Sac => include_str!("../../configs/runs/sac-scene1.toml"),
+        Algorithm::Gail => include_str!("../../configs/runs/gail-scene1.toml"),
+        Algorithm::Mag => include_str!("../../configs/runs/mag-scene1.toml"),
+    }
+}
+
+/// Every run of `suite` over `scenes` (given, named) and seeds `1..=seeds`.
+pub fn plan(suite: Suite, scenes: &[(String, String)], seeds: u64) -> anyhow::Result<Vec<Spec>> {
+    let len = suite.lengths();
+    let mut specs = Vec::new();
+    for (i, (scene, scene_name)) in scenes.iter().enumerate() {
+        let mut lengths = vec![(len.long, &ALGORITHMS[..])];
+        if i < 2 {
+            lengths.push((len.short, &SHORT_ALGORITHMS[..]));
+        }
+        for (steps, algorithms) in lengths {
+            for &algorithm in algorithms {
+                for seed in 1..=seeds {
+                    let cfg = run_config(suite, algorithm, scene, steps, seed)?;
+                    specs.push(Spec {
+                        algorithm,
+                        scene: scene.clone(),
+                        scene_name: scene_name.clone(),
+                        steps,
+                        seed,
+                        cfg,
+                    });
+                }
+            }
+        }
+    }
+    Ok(specs)
+}
+
+fn run_config(suite: Suite, a: Algorithm, scene: &str, steps: u64, seed: u64) -> anyhow::Result<RunConfig> {
+    let mut cfg: RunConfig = toml::from_str(base_config(a))
+        .map_err(|e| anyhow::anyhow!("shipped config of {}: {e}", algorithm_name(a)))?;
+    cfg.scene = scene.to_owned();
+    cfg.steps = steps;
+    cfg.seed = seed;
+    cfg.ppo.max_steps = 0;
+    cfg.demo_episodes = suite.lengths().demo_episodes;
+    if suite == Suite::Quick {
+        cfg.sac.warmup_steps = cfg.sac.warmup_steps.min(steps / 4);
+    }
+    cfg.resolve();
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_paper_suite_holds_the_papers_runs() {
+        let scenes: Vec<(String, String)> =
+            (1..=3).map(|i| (format!("scene{i}"), format!("scene{i}"))).collect();
+        let specs = plan(Suite::Paper, &scenes, 3).unwrap();
+        // 4 algorithms x 3 scenes at 100k, 3 algorithms x 2 scenes at 20k, 3 seeds each.
+        assert_eq!(specs.len(), (12 + 6) * 3);
+        assert_eq!(specs.iter().filter(|s| s.steps == 100_000).count(), 36);
+        assert!(specs.iter().filter(|s| s.steps == 20_000).all(|s| s.scene != "scene3"));
+        assert!(specs.iter().all(|s| s.cfg.ppo.max_steps == s.steps));
+        let folders: std::collections::HashSet<_> = specs.iter().map(|s| s.folder(Path::new("r"))).collect();
+        assert_eq!(folders.len(), specs.len(), "every run has its own folder");
+    }
+}
