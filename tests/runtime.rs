@@ -18,7 +18,8 @@ fn config(dir: &Path, steps: u64) -> PathBuf {
     let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs/mag-scene1.toml"))
         .unwrap()
         .replace("steps = 100000", &format!("steps = {steps}"))
-        .replace("demo_episodes = 20", "demo_episodes = 4\ncheckpoint_every = 2");
+        .replace("demo_episodes = 40", "demo_episodes = 4\ncheckpoint_every = 2");
+    assert!(text.contains("checkpoint_every = 2"), "the shipped MAG config changed its demo_episodes line");
     let path = dir.join("mag-test.toml");
     std::fs::write(&path, text).unwrap();
     path

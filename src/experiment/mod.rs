@@ -133,8 +133,9 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
 
     let started = Instant::now();
     let total = pending.len();
+    let total_cost: f64 = pending.iter().map(Job::cost).sum();
     let queue = Arc::new(Mutex::new(VecDeque::from(pending)));
-    let (tx, rx) = mpsc::channel::<(String, f64, anyhow::Result<String>)>();
+    let (tx, rx) = mpsc::channel::<(String, f64, f64, anyhow::Result<String>)>();
     let mut workers = Vec::new();
     for _ in 0..jobs_n.min(total.max(1)) {
         let (queue, tx, out) = (queue.clone(), tx.clone(), out.clone());
@@ -144,7 +145,7 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
                 let Some(job) = job else { break };
                 let t = Instant::now();
                 let r = run_job(&job, &out, len);
-                if tx.send((job.label(), t.elapsed().as_secs_f64(), r)).is_err() {
+                if tx.send((job.label(), job.cost(), t.elapsed().as_secs_f64(), r)).is_err() {
                     break;
                 }
             }
@@ -152,9 +153,12 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
     }
     drop(tx);
     let mut failed = Vec::new();
-    for (done, (label, secs, r)) in rx.iter().enumerate() {
+    let mut done_cost = 0.0;
+    for (done, (label, cost, secs, r)) in rx.iter().enumerate() {
         let elapsed = started.elapsed().as_secs_f64();
-        let left = elapsed / (done + 1) as f64 * (total - done - 1) as f64;
+        done_cost += cost;
+        // Estimated from the planned costs of what is done and what is left.
+        let left = elapsed * (total_cost - done_cost).max(0.0) / done_cost.max(1e-9);
         match r {
             Ok(what) => println!(
                 "[{:>3}/{total}] {label}: {what} ({secs:.0} s; {:.0} s elapsed, about {:.0} s left)",

@@ -230,3 +230,29 @@ fn read_trace(path: &Path) -> anyhow::Result<Option<Trace>> {
     }
     Ok(Some(t))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn traces_round_trip_and_a_damaged_line_is_named() {
+        let dir = std::env::temp_dir().join(format!("mag-trace-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(TRACE);
+        let t = Trace {
+            auv: vec![[1.5, -2.25], [1.75, -2.0]],
+            target: vec![[3.0, 4.0], [3.125, 4.5]],
+            distance: vec![6.5, 6.75],
+        };
+        write_trace(&path, &t).unwrap();
+        let back = read_trace(&path).unwrap().unwrap();
+        assert_eq!((back.auv, back.target, back.distance), (t.auv, t.target, t.distance));
+        std::fs::write(&path, "step,auv_x,auv_y,target_x,target_y,distance\n1,0,0,0,0,0\n2,0,x,0,0,0\n")
+            .unwrap();
+        let e = read_trace(&path).unwrap_err().to_string();
+        assert!(e.contains("line 3") && e.contains(TRACE), "{e}");
+        assert!(read_trace(&dir.join("absent.csv")).unwrap().is_none());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -13,6 +13,9 @@ pub const ALGORITHMS: [Algorithm; 4] = [Algorithm::Ppo, Algorithm::Sac, Algorith
 /// The algorithms the paper also trains at the short length (Table 4).
 pub const SHORT_ALGORITHMS: [Algorithm; 3] = [Algorithm::Ppo, Algorithm::Gail, Algorithm::Mag];
 
+/// Steps of a recorded tracking demonstration (the training step limit), for the cost estimate.
+const EXPERT_STEPS_PER_EPISODE: u32 = 1000;
+
 /// A named set of runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Suite {
@@ -86,13 +89,18 @@ impl Spec {
         ))
     }
 
-    /// A rough cost in core-seconds, for starting the longest runs first.
+    /// A rough cost in core-seconds on this project's 2-core machine, for starting the longest
+    /// runs first and estimating the time left.
     pub fn cost(&self) -> f64 {
-        let per_step = match self.algorithm {
-            Algorithm::Sac => 1.0 / 150.0 / f64::from(self.cfg.sac.update_every.max(1)),
-            _ => 1.0 / 5000.0,
-        };
-        self.steps as f64 * per_step
+        let steps = self.steps as f64;
+        match self.algorithm {
+            Algorithm::Sac => steps / 70.0 / f64::from(self.cfg.sac.update_every.max(1)),
+            Algorithm::Ppo => steps / 7000.0,
+            Algorithm::Gail | Algorithm::Mag => {
+                steps / 3500.0
+                    + f64::from(self.cfg.demo_episodes) * f64::from(EXPERT_STEPS_PER_EPISODE) / 2000.0
+            }
+        }
     }
 }
 
