@@ -17,6 +17,9 @@ use crate::run_config::Algorithm;
 
 /// Points of a training curve after averaging over seeds.
 const CURVE_BINS: usize = 50;
+/// Bins on each side of a point that its plotted value averages over: a bin holds only the few
+/// episodes that ended in it, too few for a readable curve.
+const CURVE_SMOOTHING: usize = 2;
 
 fn color(a: Option<Algorithm>) -> RGBColor {
     match a {
@@ -28,7 +31,8 @@ fn color(a: Option<Algorithm>) -> RGBColor {
     }
 }
 
-/// The mean over seeds of the training curves, on `CURVE_BINS` equal bins of env steps.
+/// The mean over seeds of the training curves, on `CURVE_BINS` equal bins of env steps, each
+/// averaged with its `CURVE_SMOOTHING` neighbours on either side (weighted by their rows).
 fn mean_curve(outcomes: &[Outcome], steps: u64) -> Vec<(f32, f32)> {
     let width = steps as f64 / CURVE_BINS as f64;
     let mut sum = vec![(0.0f64, 0u32); CURVE_BINS];
@@ -39,10 +43,13 @@ fn mean_curve(outcomes: &[Outcome], steps: u64) -> Vec<(f32, f32)> {
             sum[b].1 += 1;
         }
     }
-    sum.iter()
-        .enumerate()
-        .filter(|(_, (_, n))| *n > 0)
-        .map(|(b, (s, n))| (((b as f64 + 0.5) * width) as f32, (*s / f64::from(*n)) as f32))
+    (0..CURVE_BINS)
+        .filter(|&b| sum[b].1 > 0)
+        .map(|b| {
+            let near = &sum[b.saturating_sub(CURVE_SMOOTHING)..(b + CURVE_SMOOTHING + 1).min(CURVE_BINS)];
+            let (s, n) = near.iter().fold((0.0, 0u32), |(s, n), (bs, bn)| (s + bs, n + bn));
+            (((b as f64 + 0.5) * width) as f32, (s / f64::from(n)) as f32)
+        })
         .collect()
 }
 
@@ -73,7 +80,7 @@ pub fn draw(out: &Path, r: &Results) -> anyhow::Result<Vec<(String, String)>> {
         let file = format!("reward-{s}.png");
         line_chart(
             &dir.join(&file),
-            &format!("Training reward, {s} (mean over seeds)"),
+            &format!("Training reward, {s} (mean over seeds, smoothed over 10 % of the run)"),
             "env steps",
             "episode return",
             &series,

@@ -95,6 +95,14 @@ pub fn write(out: &Path, suite: Suite, r: &Results, invocation_s: f64) -> anyhow
     tracking_table(w, r, long, true, &ALGORITHMS)?;
     tracking_table(w, r, short, false, &SHORT_ALGORITHMS)?;
     writeln!(w, "## Figures\n")?;
+    writeln!(
+        w,
+        "Reward curves plot the returns of the training episodes that ended in each stretch of the run. \
+         Their start overstates the return: before every environment has run for the step limit (1000 \
+         steps x the run's environments) only episodes ended early, by a capture or a collision, can \
+         have finished. Test-episode figures show seed 1 of every algorithm and the expert on the same \
+         test episode.\n"
+    )?;
     for (title, file) in &figs {
         writeln!(w, "### {title}\n\n![{title}]({file})\n")?;
     }
