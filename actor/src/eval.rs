@@ -4,7 +4,7 @@
 use std::sync::Arc;
 
 use mag_protocol::spaces::AUV_OBS_DIM;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::auv_env::{AuvEnv, AuvModel, Mode};
 use crate::config::SceneConfig;
@@ -70,7 +70,7 @@ impl Tracking {
 }
 
 /// The tracking statistics of a set of steps (one episode, or all of them).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrackingSummary {
     /// Mean distance between vehicle and target centres, eq. (13) (m).
     pub mean_distance: f64,
@@ -114,7 +114,7 @@ pub struct EpisodeStats {
 }
 
 /// Max / min / mean / sample variance of a set of values, as in Table 1.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 pub struct Spread {
     pub max: f64,
     pub min: f64,
@@ -136,7 +136,7 @@ impl Spread {
 }
 
 /// All steps of all episodes together.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Pooled {
     /// Total steps.
     pub steps: u64,

@@ -116,11 +116,11 @@ fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<
     writeln!(w, "## Which of the paper's claims held here\n")?;
     let d = |a: Algorithm, s: &str, steps: u64| -> Option<f64> {
         let o = outcomes(r.cell(a, s, steps));
-        (!o.is_empty()).then(|| mean_std(&of(o, |o| o.tracking.d)).0)
+        (!o.is_empty()).then(|| mean_std(&of(o, |o| o.test.tracking.mean_distance)).0)
     };
     let expert_d = |s: &str| -> Option<f64> {
         let o = r.expert(s);
-        (!o.is_empty()).then(|| mean_std(&of(o, |o| o.tracking.d)).0)
+        (!o.is_empty()).then(|| mean_std(&of(o, |o| o.test.tracking.mean_distance)).0)
     };
     for s in r.scenes.iter().take(2) {
         if let (Some(m), Some(e)) = (d(Algorithm::Mag, s, long), expert_d(s)) {
@@ -135,13 +135,13 @@ fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<
     if let Some(s3) = r.scenes.get(2) {
         let o = outcomes(r.cell(Algorithm::Mag, s3, long));
         if !o.is_empty() {
-            let per: Vec<String> = o.iter().map(|o| format!("{}", o.tracking.collisions)).collect();
-            let worst = o.iter().map(|o| o.tracking.collisions).fold(0.0, f64::max);
+            let per: Vec<String> = o.iter().map(|o| o.test.tracking.collisions.to_string()).collect();
+            let worst = o.iter().map(|o| o.test.tracking.collisions).max().unwrap_or(0);
             writeln!(
                 w,
                 "- MAG's collision violations in {s3} (per seed): {}; {} the bar of 0 or 1.",
                 per.join(", "),
-                if worst <= 1.0 { "within" } else { "**above**" }
+                if worst <= 1 { "within" } else { "**above**" }
             )?;
         }
     }
@@ -207,7 +207,7 @@ fn table1(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
                 ms(&of(o, |o| o.reward.min), 4),
                 ms(&of(o, |o| o.reward.mean), 4),
                 ms(&of(o, |o| o.reward.var), 4),
-                ms(&of(o, |o| o.reward.capture_rate), 3)
+                ms(&of(o, |o| o.training_capture_rate), 3)
             )?;
         }
         let e = r.expert(s);
@@ -237,8 +237,8 @@ fn table2(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
     writeln!(w, "## Table 2: training time and collision violations ({long} steps)\n")?;
     writeln!(
         w,
-        "Time: wall-clock seconds of the training loop of one run on one core (runs share the machine two at \
-         a time), without recording demonstrations and the test. CV: obstacle contacts begun during the \
+        "Time: wall-clock seconds of the training loop of one run on one core (runs share the machine, \
+         `--jobs` at a time), without recording demonstrations and the test. CV: obstacle contacts begun during the \
          tracking test, per run.\n"
     )?;
     let head: Vec<&str> = ALGORITHMS.iter().map(|a| algorithm_label(*a)).collect();
@@ -253,13 +253,13 @@ fn table2(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
     for s in r.scenes.iter().skip(2) {
         let cells: Vec<String> = ALGORITHMS
             .iter()
-            .map(|&a| ms(&of(outcomes(r.cell(a, s, long)), |o| o.tracking.collisions), 2))
+            .map(|&a| ms(&of(outcomes(r.cell(a, s, long)), |o| f64::from(o.test.tracking.collisions)), 2))
             .collect();
         writeln!(
             w,
             "| CV | {s} | {} | {} |",
             cells.join(" | "),
-            ms(&of(r.expert(s), |o| o.tracking.collisions), 2)
+            ms(&of(r.expert(s), |o| f64::from(o.test.tracking.collisions)), 2)
         )?;
     }
     writeln!(w, "\nPaper, Table 2:\n\n| | scene | PPO | SAC | GAIL | MAG |\n|---|---|---|---|---|---|")?;
@@ -298,13 +298,13 @@ fn tracking_table(
             "---|".repeat(head.len())
         )?;
         let rows: [(&str, &Field); 7] = [
-            ("d (m)", &|o| o.tracking.d),
-            ("Var_d", &|o| o.tracking.var_d),
-            ("x_a", &|o| o.tracking.auv[0]),
-            ("y_a", &|o| o.tracking.auv[1]),
-            ("x_g", &|o| o.tracking.target[0]),
-            ("y_g", &|o| o.tracking.target[1]),
-            ("capture rate", &|o| o.tracking.capture_rate),
+            ("d (m)", &|o| o.test.tracking.mean_distance),
+            ("Var_d", &|o| o.test.tracking.var_distance),
+            ("x_a", &|o| o.test.tracking.mean_auv[0]),
+            ("y_a", &|o| o.test.tracking.mean_auv[1]),
+            ("x_g", &|o| o.test.tracking.mean_target[0]),
+            ("y_g", &|o| o.test.tracking.mean_target[1]),
+            ("capture rate", &|o| o.test.capture_rate),
         ];
         for (name, f) in rows {
             let cells: Vec<String> =

@@ -5,42 +5,23 @@ use std::io::Write;
 use std::path::Path;
 
 use anyhow::Context;
-use mag_actor::eval::Trace;
+use mag_actor::eval::{Pooled, Spread, Trace};
 
 use super::suite::Spec;
 use super::{SUMMARY, TRACE, expert_folder};
 use crate::run_config::Algorithm;
 
-/// The tracking test of one policy (eqs. 12-14, Tables 2-4).
-#[derive(Debug, Clone, Copy)]
-pub struct Tracking {
-    pub d: f64,
-    pub var_d: f64,
-    pub auv: [f64; 2],
-    pub target: [f64; 2],
-    pub collisions: f64,
-    pub capture_rate: f64,
-}
-
-/// Max / min / mean / variance of episode returns (Table 1).
-#[derive(Debug, Clone, Copy)]
-pub struct Reward {
-    pub max: f64,
-    pub min: f64,
-    pub mean: f64,
-    pub var: f64,
-    /// Fraction of training episodes that ended in a capture (NaN for the expert).
-    pub capture_rate: f64,
-}
-
 /// One finished job.
 #[derive(Debug, Clone)]
 pub struct Outcome {
     pub seed: u64,
-    pub tracking: Tracking,
-    /// Episode returns during training (for the expert: of its test episodes, cut as training
-    /// would cut them).
-    pub reward: Reward,
+    /// The tracking test of the policy (eqs. 12-14, Tables 2-4).
+    pub test: Pooled,
+    /// Episode returns during training (Table 1; for the expert: of its test episodes, cut as
+    /// training would cut them). NaN when a run was too short to finish an episode.
+    pub reward: Spread,
+    /// Fraction of training episodes that ended in a capture (NaN for the expert).
+    pub training_capture_rate: f64,
     /// Training wall time (s); none for the expert.
     pub time_s: Option<f64>,
     /// (env steps, mean return of the recent training episodes).
@@ -138,30 +119,26 @@ fn read_outcome(dir: &Path, seed: u64, trained: bool) -> anyhow::Result<Option<O
     let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
     let v: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("{} is not valid JSON", path.display()))?;
+    let test: Pooled = serde_json::from_value(v["evaluation"]["pooled"].clone())
+        .with_context(|| format!("{}: evaluation.pooled", path.display()))?;
+    // A run too short to finish an episode has no reward statistics (its non-finite max and
+    // min were written as null): NaN, left out of the tables.
+    let reward = if trained {
+        let r = &v["training_reward"];
+        let stat = |k: &str| if r["max"].is_null() { f64::NAN } else { r[k].as_f64().unwrap_or(f64::NAN) };
+        Spread { max: stat("max"), min: stat("min"), mean: stat("mean"), var: stat("var") }
+    } else {
+        test.training_return
+    };
+    let training_capture_rate =
+        if trained { v["training_capture_rate"].as_f64().unwrap_or(f64::NAN) } else { f64::NAN };
     let num = |x: &serde_json::Value, what: &str| -> anyhow::Result<f64> {
         x.as_f64().with_context(|| format!("{}: {what} is missing or not a number", path.display()))
     };
-    let p = &v["evaluation"]["pooled"];
-    let tracking = Tracking {
-        d: num(&p["mean_distance"], "evaluation.pooled.mean_distance")?,
-        var_d: num(&p["var_distance"], "evaluation.pooled.var_distance")?,
-        auv: [num(&p["mean_auv"][0], "mean_auv")?, num(&p["mean_auv"][1], "mean_auv")?],
-        target: [num(&p["mean_target"][0], "mean_target")?, num(&p["mean_target"][1], "mean_target")?],
-        collisions: num(&p["collisions"], "evaluation.pooled.collisions")?,
-        capture_rate: num(&p["capture_rate"], "evaluation.pooled.capture_rate")?,
-    };
-    // A run too short to finish an episode has no reward statistics (null): NaN, left out of
-    // the tables.
-    let r = if trained { &v["training_reward"] } else { &p["training_return"] };
-    let stat = |k: &str| if r["max"].is_null() { f64::NAN } else { r[k].as_f64().unwrap_or(f64::NAN) };
-    let capture_rate =
-        if trained { v["training_capture_rate"].as_f64().unwrap_or(f64::NAN) } else { f64::NAN };
-    let reward =
-        Reward { max: stat("max"), min: stat("min"), mean: stat("mean"), var: stat("var"), capture_rate };
     let time_s = if trained { Some(num(&v["wall_time_s"], "wall_time_s")?) } else { None };
     let curve = if trained { read_curve(&dir.join("metrics.csv"))? } else { Vec::new() };
     let trace = read_trace(&dir.join(TRACE))?;
-    Ok(Some(Outcome { seed, tracking, reward, time_s, curve, trace }))
+    Ok(Some(Outcome { seed, test, reward, training_capture_rate, time_s, curve, trace }))
 }
 
 /// (env_steps, episode_return_mean) of every row of a run's `metrics.csv`.
