@@ -237,25 +237,37 @@ pub fn expert_set(cfg: &RunConfig, scene: &Scene, sc: &SceneConfig, out: &Path) 
     if paths.is_empty() {
         let path = out.join("expert.magdemo");
         if !path.exists() {
-            let mut expert = Expert::new(sc, ExpertConfig::default());
-            let rec = Recording {
-                episodes: cfg.demo_episodes,
-                seed: cfg.seed ^ 0xde70,
-                mode: cfg.demo_mode.env_mode(sc),
-                noise: cfg.demo_noise,
-            };
-            let demos = record(sc, scene.config_hash(), &mut expert, rec)?;
-            demos.write(&path)?;
-            tracing::info!(
-                "recorded {} expert steps ({} episodes) into {}",
-                demos.len(),
-                cfg.demo_episodes,
-                path.display()
-            );
+            record_demonstrations(cfg, scene, sc, &path)?;
         }
         paths.push(path);
     }
     Ok(ExpertSet::load(&paths, AUV_OBS_DIM, AUV_ACT_DIM, scene.config_hash())?)
+}
+
+/// Records the run's `demo_episodes` expert episodes (`demo_mode`, `demo_noise`, seeded from
+/// the run seed) into `path`, written whole or not at all.
+pub fn record_demonstrations(
+    cfg: &RunConfig,
+    scene: &Scene,
+    sc: &SceneConfig,
+    path: &Path,
+) -> anyhow::Result<()> {
+    let mut expert = Expert::new(sc, ExpertConfig::default());
+    let rec = Recording {
+        episodes: cfg.demo_episodes,
+        seed: cfg.seed ^ 0xde70,
+        mode: cfg.demo_mode.env_mode(sc),
+        noise: cfg.demo_noise,
+    };
+    let demos = record(sc, scene.config_hash(), &mut expert, rec)?;
+    demos.write(path)?;
+    tracing::info!(
+        "recorded {} expert steps ({} episodes) into {}",
+        demos.len(),
+        cfg.demo_episodes,
+        path.display()
+    );
+    Ok(())
 }
 
 /// Returns of the deterministic policy over `episodes` episodes.

@@ -24,8 +24,18 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
     let o = out.to_str().unwrap();
     let first = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--out", o]);
     assert!(first.status.success(), "{}", text(&first));
-    // 3 expert tests, 12 long runs, 6 short runs.
-    assert!(text(&first).contains("21 jobs, 0 already done, 21 to run"), "{}", text(&first));
+    // 3 expert tests, 3 demonstration recordings (one per scene), 12 long runs, 6 short runs.
+    assert!(text(&first).contains("24 jobs, 0 already done, 24 to run"), "{}", text(&first));
+    // GAIL and MAG at both lengths learn from the one recording of their scene and seed.
+    for scene in ["scene1", "scene2", "scene3"] {
+        assert!(out.join(format!("demos/{scene}-seed1.magdemo")).exists(), "{scene}");
+    }
+    for run in std::fs::read_dir(out.join("runs")).unwrap() {
+        let run = run.unwrap().path();
+        assert!(!run.join("expert.magdemo").exists(), "{} recorded its own demonstrations", run.display());
+    }
+    let cfg = std::fs::read_to_string(out.join("runs/gail-scene2-2k-seed1/config.toml")).unwrap();
+    assert!(cfg.contains("demos/scene2-seed1.magdemo"), "{cfg}");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     for part in [
         "## Table 1",
@@ -51,11 +61,14 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
         assert!(bytes.starts_with(b"\x89PNG"), "{} is not a PNG", path.display());
     }
 
-    // Nothing is redone; a run whose summary is gone is redone alone.
+    // Nothing is redone; a run whose summary is gone is redone alone, and lost demonstrations
+    // are recorded again before the run that reads them.
     std::fs::remove_file(out.join("runs/mag-scene1-6k-seed1/summary.json")).unwrap();
+    std::fs::remove_file(out.join("demos/scene1-seed1.magdemo")).unwrap();
     let second = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--out", o]);
     assert!(second.status.success(), "{}", text(&second));
-    assert!(text(&second).contains("21 jobs, 20 already done, 1 to run"), "{}", text(&second));
+    assert!(text(&second).contains("24 jobs, 22 already done, 2 to run"), "{}", text(&second));
+    assert!(text(&second).contains("[  1/2] demonstrations scene1 seed 1"), "{}", text(&second));
     assert!(text(&second).contains("MAG scene1 6k seed 1"), "{}", text(&second));
     assert!(out.join("runs/mag-scene1-6k-seed1/summary.json").exists());
     let _ = std::fs::remove_dir_all(&out);

@@ -178,6 +178,12 @@ impl AuvEnv {
         self.steps
     }
 
+    /// The current where the vehicle is (m/s, pool frame).
+    fn current_here(&self) -> (f64, f64) {
+        let m = &self.model;
+        self.current.velocity_at(self.vehicle.x, self.vehicle.y, m.world.half, m.cfg.current.wall_layer)
+    }
+
     fn distance(&self) -> f64 {
         (self.vehicle.x - self.target.x).hypot(self.vehicle.y - self.target.y)
     }
@@ -185,7 +191,7 @@ impl AuvEnv {
     fn observe(&self, obs: &mut [f32]) {
         let m = &self.model;
         let v = &self.vehicle;
-        let (cx, cy) = self.current.velocity();
+        let (cx, cy) = self.current_here();
         let (bcx, bcy) = v.world_to_body(cx, cy);
         let (tbx, tby) = v.world_to_body(self.target.x - v.x, self.target.y - v.y);
         let (tvx, tvy) = v.world_to_body(self.target_vel.0, self.target_vel.1);
@@ -252,7 +258,7 @@ impl Env for AuvEnv {
             }
         };
         // At rest relative to the ground: the water moves past the vehicle.
-        let (cx, cy) = self.current.velocity();
+        let (cx, cy) = self.current_here();
         (self.vehicle.u, self.vehicle.v) = self.vehicle.world_to_body(-cx, -cy);
         self.act = ActuatorState::default();
         self.steps = 0;
@@ -267,7 +273,7 @@ impl Env for AuvEnv {
         let cfg = &m.cfg;
         let cmd = m.actuators.command(action[0], action[1]);
         let dt = cfg.episode.dt;
-        let cur = self.current.velocity();
+        let cur = self.current_here();
         let mut info = AuvInfo::default();
         let contacts = m.advance(&mut self.vehicle, &mut self.act, cmd, dt, cfg.episode.substeps, cur);
         info.wall = contacts.wall;

@@ -225,6 +225,10 @@ pub struct CurrentConfig {
     pub speed_noise: f64,
     /// Intensity of the direction's random walk (rad per sqrt(s)). Default 0.05.
     pub direction_noise: f64,
+    /// Width of the layer along the pool walls in which the flow towards a wall fades linearly
+    /// to nothing at the wall, since no water flows through it (m). 0 makes the current uniform
+    /// up to the walls, pressing anything there into them. Default 3.
+    pub wall_layer: f64,
 }
 
 impl Default for CurrentConfig {
@@ -237,6 +241,7 @@ impl Default for CurrentConfig {
             reversion: 0.05,
             speed_noise: 0.02,
             direction_noise: 0.05,
+            wall_layer: 3.0,
         }
     }
 }
@@ -392,6 +397,8 @@ impl SceneConfig {
         non_negative(c.reversion, "current.reversion")?;
         non_negative(c.speed_noise, "current.speed_noise")?;
         non_negative(c.direction_noise, "current.direction_noise")?;
+        non_negative(c.wall_layer, "current.wall_layer")?;
+        check(c.wall_layer < half, "current.wall_layer", "must be less than half the pool size")?;
         for (i, o) in self.obstacles.iter().enumerate() {
             let f = |n: &str| format!("obstacles[{i}].{n}");
             check(o.x.is_finite() && o.x.abs() < half, &f("x"), "must lie inside the pool")?;

@@ -1,4 +1,5 @@
-//! The ocean current of scene 2: a Gauss-Markov speed and a random-walk direction.
+//! The ocean current of scene 2: a Gauss-Markov speed and a random-walk direction, uniform over
+//! the pool but for a layer along the walls through which no water flows into them.
 
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -27,10 +28,23 @@ impl Current {
         Self { speed: mean_speed, mean_speed, direction }
     }
 
-    /// Pool-frame velocity (m/s).
+    /// Pool-frame velocity of the free stream, away from the walls (m/s).
     pub fn velocity(&self) -> (f64, f64) {
         let (s, c) = self.direction.sin_cos();
         (self.speed * c, self.speed * s)
+    }
+
+    /// Pool-frame velocity at `(x, y)` in a square pool of half-size `half` (m): the free
+    /// stream, with the component towards a wall fading linearly to nothing over the last
+    /// `layer` metres before it. A uniform stream would flow through the walls and pin a
+    /// vehicle that cannot reverse into a corner for good.
+    pub fn velocity_at(&self, x: f64, y: f64, half: f64, layer: f64) -> (f64, f64) {
+        let (vx, vy) = self.velocity();
+        let fade = |v: f64, p: f64| {
+            let gap = if v > 0.0 { half - p } else { half + p };
+            if layer > 0.0 { v * (gap / layer).clamp(0.0, 1.0) } else { v }
+        };
+        (fade(vx, x), fade(vy, y))
     }
 
     /// Advances the process by `dt` seconds (Euler-Maruyama).
@@ -70,5 +84,20 @@ mod tests {
         let mut c = Current::reset(&cfg, &mut rng);
         c.advance(&cfg, 0.1, &mut rng);
         assert_eq!(c.velocity(), (0.0, 0.0));
+    }
+
+    #[test]
+    fn no_water_flows_into_the_walls() {
+        let c = Current { speed: 0.3, mean_speed: 0.3, direction: std::f64::consts::FRAC_PI_4 };
+        let (fx, fy) = c.velocity();
+        assert_eq!(c.velocity_at(0.0, 0.0, 12.5, 3.0), (fx, fy), "free stream in the middle");
+        let (x, y) = c.velocity_at(12.5, 12.5, 12.5, 3.0);
+        assert!(x.abs() < 1e-12 && y.abs() < 1e-12, "nothing flows into the corner it points at");
+        let (x, y) = c.velocity_at(11.0, -12.5, 12.5, 3.0);
+        assert!(
+            (x - fx / 2.0).abs() < 1e-12 && (y - fy).abs() < 1e-12,
+            "half way into the layer; away from the far wall"
+        );
+        assert_eq!(c.velocity_at(12.5, 12.5, 12.5, 0.0), (fx, fy), "no layer: uniform");
     }
 }

@@ -13,7 +13,7 @@ mod suite;
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex, mpsc};
+use std::sync::{Arc, Condvar, Mutex, mpsc};
 use std::time::Instant;
 
 use anyhow::Context;
@@ -46,18 +46,22 @@ pub struct ExperimentArgs {
     jobs: Option<usize>,
 }
 
-/// One unit of work: a training run, or the expert's tracking test in a scene for a seed.
+/// One unit of work: a training run, the expert's tracking test in a scene for a seed, or the
+/// demonstrations the runs of a scene and seed share (recorded with the config of the first).
 #[derive(Debug, Clone)]
 enum Job {
     Run(Box<Spec>),
     Expert { scene: String, scene_name: String, seed: u64 },
+    Demos(Box<Spec>),
 }
 
 impl Job {
-    fn folder(&self, out: &Path) -> PathBuf {
+    /// The file whose presence marks the job done.
+    fn done_file(&self, out: &Path) -> PathBuf {
         match self {
-            Job::Run(s) => s.folder(out),
-            Job::Expert { scene_name, seed, .. } => expert_folder(out, scene_name, *seed),
+            Job::Run(s) => s.folder(out).join(SUMMARY),
+            Job::Expert { scene_name, seed, .. } => expert_folder(out, scene_name, *seed).join(SUMMARY),
+            Job::Demos(s) => suite::demo_file(out, &s.scene_name, s.seed),
         }
     }
 
@@ -71,6 +75,7 @@ impl Job {
                 s.seed
             ),
             Job::Expert { scene_name, seed, .. } => format!("expert {scene_name} seed {seed}"),
+            Job::Demos(s) => format!("demonstrations {} seed {}", s.scene_name, s.seed),
         }
     }
 
@@ -78,6 +83,7 @@ impl Job {
         match self {
             Job::Run(s) => s.cost(),
             Job::Expert { .. } => 30.0,
+            Job::Demos(s) => s.demo_cost(),
         }
     }
 }
@@ -116,10 +122,20 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
             all.push(Job::Expert { scene: scene.clone(), scene_name: scene_name.clone(), seed });
         }
     }
+    for s in &specs {
+        let shared = |j: &Job| matches!(j, Job::Demos(d) if d.scene_name == s.scene_name && d.seed == s.seed);
+        if s.uses_demos() && !all.iter().any(shared) {
+            all.push(Job::Demos(Box::new(s.clone())));
+        }
+    }
     all.extend(specs.iter().cloned().map(|s| Job::Run(Box::new(s))));
-    let mut pending: Vec<Job> =
-        all.iter().filter(|j| !j.folder(&out).join(SUMMARY).exists()).cloned().collect();
-    pending.sort_by(|x, y| y.cost().total_cmp(&x.cost()));
+    let mut pending: Vec<Job> = all.iter().filter(|j| !j.done_file(&out).exists()).cloned().collect();
+    // Demonstrations first, as the runs read them; then the longest first.
+    pending.sort_by(|x, y| {
+        let demos = |j: &Job| matches!(j, Job::Demos(_));
+        demos(y).cmp(&demos(x)).then(y.cost().total_cmp(&x.cost()))
+    });
+    let demo_jobs = pending.iter().filter(|j| matches!(j, Job::Demos(_))).count();
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     println!(
         "suite {}: {} jobs, {} already done, {} to run on {} threads, into {}",
@@ -135,16 +151,29 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
     let total = pending.len();
     let total_cost: f64 = pending.iter().map(Job::cost).sum();
     let queue = Arc::new(Mutex::new(VecDeque::from(pending)));
+    // Recordings not yet finished; a run that reads demonstrations waits for them all.
+    let recording = Arc::new((Mutex::new(demo_jobs), Condvar::new()));
     let (tx, rx) = mpsc::channel::<(String, f64, f64, anyhow::Result<String>)>();
     let mut workers = Vec::new();
     for _ in 0..jobs_n.min(total.max(1)) {
-        let (queue, tx, out) = (queue.clone(), tx.clone(), out.clone());
+        let (queue, recording, tx, out) = (queue.clone(), recording.clone(), tx.clone(), out.clone());
         workers.push(std::thread::spawn(move || {
+            let (left, changed) = &*recording;
             loop {
                 let job = queue.lock().expect("queue lock").pop_front();
                 let Some(job) = job else { break };
+                if matches!(&job, Job::Run(s) if s.uses_demos()) {
+                    let mut n = left.lock().expect("recording lock");
+                    while *n > 0 {
+                        n = changed.wait(n).expect("recording lock");
+                    }
+                }
                 let t = Instant::now();
                 let r = run_job(&job, &out, len);
+                if matches!(job, Job::Demos(_)) {
+                    *left.lock().expect("recording lock") -= 1;
+                    changed.notify_all();
+                }
                 if tx.send((job.label(), job.cost(), t.elapsed().as_secs_f64(), r)).is_err() {
                     break;
                 }
@@ -190,13 +219,18 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
 
 /// Runs one job to completion in its folder; returns a one-line result.
 fn run_job(job: &Job, out: &Path, len: suite::Lengths) -> anyhow::Result<String> {
-    let dir = job.folder(out);
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let done = job.done_file(out);
+    let dir = done.parent().expect("a job's file is in a folder");
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     match job {
         Job::Run(spec) => {
             let scene = Scene::load(&spec.scene)?;
             let eval = Eval { episodes: len.eval_episodes, steps: len.eval_steps };
-            let (summary, trace) = crate::learn::learn(&spec.cfg, &scene, &dir, Some(eval), Progress::Quiet)?;
+            let mut cfg = spec.cfg.clone();
+            if spec.uses_demos() {
+                cfg.demos = vec![suite::demo_file(out, &spec.scene_name, spec.seed)];
+            }
+            let (summary, trace) = crate::learn::learn(&cfg, &scene, dir, Some(eval), Progress::Quiet)?;
             if let Some(t) = trace {
                 results::write_trace(&dir.join(TRACE), &t)?;
             }
@@ -217,11 +251,15 @@ fn run_job(job: &Job, out: &Path, len: suite::Lengths) -> anyhow::Result<String>
                 EvalSettings { episodes: len.eval_episodes, steps: len.eval_steps, seed: seed + 1000 };
             let (report, traces) = evaluate(cfg, scene.config_hash(), &mut expert, settings)?;
             results::write_trace(&dir.join(TRACE), &traces[0])?;
-            let path = dir.join(SUMMARY);
             let summary = serde_json::json!({ "evaluation": report });
-            std::fs::write(&path, serde_json::to_string_pretty(&summary)?)
-                .with_context(|| format!("writing {}", path.display()))?;
+            std::fs::write(&done, serde_json::to_string_pretty(&summary)?)
+                .with_context(|| format!("writing {}", done.display()))?;
             Ok(format!("d {:.2} m", report.pooled.tracking.mean_distance))
+        }
+        Job::Demos(spec) => {
+            let scene = Scene::load(&spec.scene)?;
+            crate::learn::record_demonstrations(&spec.cfg, &scene, scene.auv()?, &done)?;
+            Ok(format!("{} episodes into {}", spec.cfg.demo_episodes, done.display()))
         }
     }
 }

@@ -106,7 +106,15 @@ pub fn write(out: &Path, suite: Suite, r: &Results, invocation_s: f64) -> anyhow
     for (title, file) in &figs {
         writeln!(w, "### {title}\n\n![{title}]({file})\n")?;
     }
-    writeln!(w, "{}", DEPARTURES)?;
+    write!(w, "{DEPARTURES}")?;
+    writeln!(
+        w,
+        "- Demonstrations: {} expert tracking episodes (the expert keeps following the target after \
+         reaching it, up to the training step limit of 1000 steps, since the test measures exactly that) \
+         per scene and seed, recorded once into `demos/` (not committed) and shared by GAIL and MAG at \
+         both lengths; the paper does not say how many it used.",
+        suite.lengths().demo_episodes
+    )?;
     let path = out.join("report.md");
     std::fs::write(&path, md).with_context(|| format!("writing {}", path.display()))?;
     Ok(path)
@@ -238,7 +246,7 @@ fn table2(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
     writeln!(
         w,
         "Time: wall-clock seconds of the training loop of one run on one core (runs share the machine, \
-         `--jobs` at a time), without recording demonstrations and the test. CV: obstacle contacts begun during the \
+         `--jobs` at a time), without the test (demonstrations are recorded before the runs). CV: obstacle contacts begun during the \
          tracking test, per run.\n"
     )?;
     let head: Vec<&str> = ALGORITHMS.iter().map(|a| algorithm_label(*a)).collect();
@@ -348,11 +356,10 @@ const DEPARTURES: &str = "## Departures from the paper\n\n\
   in a 25 m pool; the vehicle cannot brake or reverse and turns with a radius of about 6 m, so the target's \
   loop has rounded corners (radius 6 m) and a capture is a centre distance of 1 m. The paper's d values \
   (about 1 m) come from a vehicle that can hold position next to the target; ours are not comparable in \
-  absolute terms, which is why the expert is the reference row.\n\
+  absolute terms, which is why the expert is the reference row. Scene 2's current fades towards the walls \
+  over 3 m (no water flows through a wall), so it cannot pin a vehicle into a corner.\n\
 - Expert: a model-predictive guidance controller written for this simulator (`actor/src/expert.rs`); the \
-  paper does not describe its demonstrations. They are recorded as tracking episodes (the expert keeps \
-  following the target after reaching it, up to the training step limit of 1000 steps), since the test \
-  measures exactly that.\n\
+  paper does not describe its demonstrations.\n\
 - Behavioural cloning: GAIL and MAG add ML-Agents' behavioural-cloning term (`ppo.bc_strength`) on the same \
   demonstrations; GAIL's reward alone did not teach station keeping within 100,000 steps (see the issue notes).\n\
 - Memory: the paper's LSTM (memory 256, sequence length 64) is not used; all policies are feed-forward \

@@ -36,7 +36,8 @@ pub struct Lengths {
     pub eval_episodes: u32,
     /// Steps per tracking-test episode.
     pub eval_steps: u32,
-    /// Expert episodes recorded as demonstrations for GAIL and MAG.
+    /// Expert episodes recorded as demonstrations for GAIL and MAG, per scene and seed (they
+    /// replace the shipped configs' `demo_episodes`).
     pub demo_episodes: u32,
 }
 
@@ -48,7 +49,7 @@ impl Suite {
                 short: 20_000,
                 eval_episodes: 10,
                 eval_steps: 2000,
-                demo_episodes: 20,
+                demo_episodes: 80,
             },
             Suite::Quick => {
                 Lengths { long: 6144, short: 2048, eval_episodes: 2, eval_steps: 500, demo_episodes: 3 }
@@ -96,12 +97,26 @@ impl Spec {
         match self.algorithm {
             Algorithm::Sac => steps / 70.0 / f64::from(self.cfg.sac.update_every.max(1)),
             Algorithm::Ppo => steps / 7000.0,
-            Algorithm::Gail | Algorithm::Mag => {
-                steps / 3500.0
-                    + f64::from(self.cfg.demo_episodes) * f64::from(EXPERT_STEPS_PER_EPISODE) / 2000.0
-            }
+            Algorithm::Gail | Algorithm::Mag => steps / 3500.0,
         }
     }
+
+    /// Whether the run learns from demonstrations.
+    pub fn uses_demos(&self) -> bool {
+        self.algorithm.uses_gail()
+    }
+
+    /// The rough cost of recording the run's demonstrations, as [`Spec::cost`].
+    pub fn demo_cost(&self) -> f64 {
+        f64::from(self.cfg.demo_episodes) * f64::from(EXPERT_STEPS_PER_EPISODE) / 2000.0
+    }
+}
+
+/// The demonstrations every run of a scene and seed learns from, recorded once: GAIL and MAG
+/// at both lengths then imitate the same expert episodes, and the suite records a quarter as
+/// much.
+pub fn demo_file(out: &Path, scene_name: &str, seed: u64) -> PathBuf {
+    out.join("demos").join(format!("{scene_name}-seed{seed}.magdemo"))
 }
 
 pub fn algorithm_name(a: Algorithm) -> &'static str {
@@ -155,6 +170,18 @@ pub fn plan(suite: Suite, scenes: &[(String, String)], seeds: u64) -> anyhow::Re
                     });
                 }
             }
+        }
+    }
+    for a in specs.iter().filter(|s| s.uses_demos()) {
+        for b in specs.iter().filter(|b| b.uses_demos() && b.scene == a.scene && b.seed == a.seed) {
+            let (x, y) = (&a.cfg, &b.cfg);
+            anyhow::ensure!(
+                (x.demo_episodes, x.demo_mode, x.demo_noise.to_bits())
+                    == (y.demo_episodes, y.demo_mode, y.demo_noise.to_bits()),
+                "the shipped configs of {} and {} record demonstrations differently, so their runs cannot share them",
+                algorithm_name(a.algorithm),
+                algorithm_name(b.algorithm)
+            );
         }
     }
     Ok(specs)
