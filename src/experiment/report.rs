@@ -357,7 +357,8 @@ const DEPARTURES: &str = "## Departures from the paper\n\n\
   loop has rounded corners (radius 6 m) and a capture is a centre distance of 1 m. The paper's d values \
   (about 1 m) come from a vehicle that can hold position next to the target; ours are not comparable in \
   absolute terms, which is why the expert is the reference row. Scene 2's current fades towards the walls \
-  over 3 m (no water flows through a wall), so it cannot pin a vehicle into a corner.\n\
+  over 3 m (no water flows through a wall), so it no longer presses vehicles into the walls and corners; \
+  one that steers into a wall can still be left against it, since it cannot reverse.\n\
 - Expert: a model-predictive guidance controller written for this simulator (`actor/src/expert.rs`); the \
   paper does not describe its demonstrations.\n\
 - Behavioural cloning: GAIL and MAG add ML-Agents' behavioural-cloning term (`ppo.bc_strength`) on the same \
