@@ -5,7 +5,7 @@ use std::time::Instant;
 use clap::{Args, Subcommand};
 use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
 use mag_actor::env::VecEnv;
-use mag_actor::expert::{Expert, ExpertConfig};
+use mag_actor::expert::Expert;
 use mag_actor::policy::Policy;
 use mag_actor::scene::Scene;
 
@@ -106,7 +106,7 @@ fn sim(scene: &str, k: usize, steps: u64, expert_steps: u64, repeats: usize) -> 
         env_only.push((rounds * k as u64) as f64 / t0.elapsed().as_secs_f64());
 
         let mut venv = make()?;
-        let mut experts: Vec<Expert> = (0..k).map(|_| Expert::new(cfg, ExpertConfig::default())).collect();
+        let mut experts: Vec<Expert> = (0..k).map(|_| Expert::new(cfg)).collect();
         let od = venv.obs_dim();
         let expert_rounds = expert_steps.div_ceil(k as u64);
         let t0 = Instant::now();

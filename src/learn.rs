@@ -12,7 +12,7 @@ use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
 use mag_actor::config::SceneConfig;
 use mag_actor::env::Env;
 use mag_actor::eval::{Spread, Trace};
-use mag_actor::expert::{Expert, ExpertConfig};
+use mag_actor::expert::Expert;
 use mag_actor::pendulum::Pendulum;
 use mag_actor::rollout::{Recording, record};
 use mag_actor::scene::Scene;
@@ -252,7 +252,7 @@ pub fn record_demonstrations(
     sc: &SceneConfig,
     path: &Path,
 ) -> anyhow::Result<()> {
-    let mut expert = Expert::new(sc, ExpertConfig::default());
+    let mut expert = Expert::new(sc);
     let rec = Recording {
         episodes: cfg.demo_episodes,
         seed: cfg.seed ^ 0xde70,

@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use mag_actor::config::SceneConfig;
-use mag_actor::expert::{Expert, ExpertConfig};
+use mag_actor::expert::Expert;
 use mag_actor::policy::Policy;
 use mag_actor::snapshot_policy::SnapshotPolicy;
 use mag_protocol::snapshot::PolicySnapshot;
@@ -12,7 +12,7 @@ use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 /// `expert` (the built-in controller for the scene) or the path of a policy file.
 pub fn resolve(spec: &str, scene: &SceneConfig) -> anyhow::Result<Box<dyn Policy>> {
     if spec == "expert" {
-        return Ok(Box::new(Expert::new(scene, ExpertConfig::default())));
+        return Ok(Box::new(Expert::new(scene)));
     }
     let path = Path::new(spec);
     if !path.exists() {

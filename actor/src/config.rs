@@ -6,6 +6,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::expert::ExpertConfig;
+
 /// A complete AUV tracking scene.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -23,6 +25,8 @@ pub struct SceneConfig {
     pub sensor: SensorConfig,
     pub reward: RewardConfig,
     pub episode: EpisodeConfig,
+    /// The expert that demonstrates this scene and gives every table its reference row.
+    pub expert: ExpertConfig,
 }
 
 impl Default for SceneConfig {
@@ -38,6 +42,7 @@ impl Default for SceneConfig {
             sensor: SensorConfig::default(),
             reward: RewardConfig::default(),
             episode: EpisodeConfig::default(),
+            expert: ExpertConfig::default(),
         }
     }
 }
@@ -428,6 +433,39 @@ impl SceneConfig {
             "episode.min_start_distance",
             "must be smaller than the pool",
         )?;
+        let x = &self.expert;
+        check(x.side_offset.is_finite(), "expert.side_offset", "must be finite")?;
+        for (v, n) in [
+            (x.lookahead, "lookahead"),
+            (x.steering_lookahead, "steering_lookahead"),
+            (x.min_speed, "min_speed"),
+            (x.turn_speed, "turn_speed"),
+            (x.wall_lookahead, "wall_lookahead"),
+            (x.plan_horizon, "plan_horizon"),
+            (x.plan_step, "plan_step"),
+            (x.replan_every, "replan_every"),
+            (x.brake_margin, "brake_margin"),
+        ] {
+            positive(v, &format!("expert.{n}"))?;
+        }
+        for (v, n) in [
+            (x.along_gain, "along_gain"),
+            (x.max_closing, "max_closing"),
+            (x.ahead_tolerance, "ahead_tolerance"),
+            (x.yaw_rate_gain, "yaw_rate_gain"),
+            (x.speed_gain, "speed_gain"),
+            (x.obstacle_clearance, "obstacle_clearance"),
+            (x.wall_margin, "wall_margin"),
+            (x.plan_hold, "plan_hold"),
+            (x.plan_distance, "plan_distance"),
+            (x.wall_cost, "wall_cost"),
+            (x.current_gain, "current_gain"),
+        ] {
+            non_negative(v, &format!("expert.{n}"))?;
+        }
+        check(x.max_speed >= x.min_speed, "expert.max_speed", "must be >= min_speed")?;
+        check(x.brake_margin <= 1.0, "expert.brake_margin", "must be <= 1")?;
+        check(x.current_gain <= 1.0, "expert.current_gain", "must be <= 1")?;
         Ok(())
     }
 }
@@ -452,5 +490,8 @@ mod tests {
         let mut c = SceneConfig::default();
         c.episode.dt = f64::NAN;
         assert_eq!(c.validate().unwrap_err().field, "episode.dt");
+        let mut c = SceneConfig::default();
+        c.expert.plan_step = 0.0;
+        assert_eq!(c.validate().unwrap_err().field, "expert.plan_step");
     }
 }

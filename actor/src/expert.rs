@@ -35,7 +35,8 @@ use crate::policy::Policy;
 use crate::target::Loop;
 use crate::vehicle::{Hydrodynamics, VehicleState};
 
-/// Gains of the expert; the defaults were tuned on scenes 1-3 with `mag eval`.
+/// Gains of the expert, the `[expert]` section of a scene; the defaults were tuned on scenes
+/// 1-3 with `mag eval`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ExpertConfig {
@@ -251,7 +252,9 @@ pub struct Expert {
 }
 
 impl Expert {
-    pub fn new(scene: &SceneConfig, cfg: ExpertConfig) -> Self {
+    /// The expert with the scene's `[expert]` gains.
+    pub fn new(scene: &SceneConfig) -> Self {
+        let cfg = scene.expert.clone();
         let v = &scene.vehicle;
         let turns = turn_table(scene);
         Self {
@@ -592,7 +595,7 @@ mod tests {
     #[test]
     fn the_turn_table_matches_the_model_and_inverts() {
         let scene = SceneConfig::default();
-        let e = Expert::new(&scene, ExpertConfig::default());
+        let e = Expert::new(&scene);
         // The model turns with about 6.7 m at 10 deg and 5.8 m at 15 deg.
         assert!((1.0 / e.turns[TURN_TABLE - 1] - 5.8).abs() < 0.3, "{:?}", e.turns);
         for kappa in [0.02, 0.1, 0.15, -0.12] {

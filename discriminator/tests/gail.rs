@@ -3,7 +3,7 @@
 
 use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
 use mag_actor::env::Env;
-use mag_actor::expert::{Expert, ExpertConfig};
+use mag_actor::expert::Expert;
 use mag_actor::rollout::{Recording, record};
 use mag_actor::scene::Scene;
 use mag_discriminator::config::GailConfig;
@@ -35,7 +35,7 @@ fn random_policy_samples(scene: &Scene, steps: usize, seed: u64) -> (Vec<f32>, V
 fn expert_against_random_policy_is_told_apart_above_90_percent_within_500_steps() {
     let scene = Scene::load("scene1").unwrap();
     let cfg = scene.auv().unwrap();
-    let mut expert = Expert::new(cfg, ExpertConfig::default());
+    let mut expert = Expert::new(cfg);
     let demos = record(
         cfg,
         scene.config_hash(),
@@ -87,7 +87,7 @@ fn demonstrations_of_another_scene_or_shape_are_refused_with_the_file_named() {
     std::fs::create_dir_all(&dir).unwrap();
     let scene2 = Scene::load("scene2").unwrap();
     let cfg2 = scene2.auv().unwrap();
-    let mut expert = Expert::new(cfg2, ExpertConfig::default());
+    let mut expert = Expert::new(cfg2);
     let demos = record(
         cfg2,
         scene2.config_hash(),

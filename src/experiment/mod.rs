@@ -19,7 +19,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Args;
 use mag_actor::eval::{EvalSettings, evaluate};
-use mag_actor::expert::{Expert, ExpertConfig};
+use mag_actor::expert::Expert;
 use mag_actor::scene::Scene;
 
 use crate::learn::{Eval, Progress};
@@ -246,7 +246,7 @@ fn run_job(job: &Job, out: &Path, len: suite::Lengths) -> anyhow::Result<String>
         Job::Expert { scene, seed, .. } => {
             let scene = Scene::load(scene)?;
             let cfg = scene.auv()?;
-            let mut expert = Expert::new(cfg, ExpertConfig::default());
+            let mut expert = Expert::new(cfg);
             let settings =
                 EvalSettings { episodes: len.eval_episodes, steps: len.eval_steps, seed: seed + 1000 };
             let (report, traces) = evaluate(cfg, scene.config_hash(), &mut expert, settings)?;
