@@ -1,5 +1,6 @@
-//! `mag experiment`: the quick suite writes the whole report with its figures, and a second
-//! invocation redoes only the runs that are not finished.
+//! `mag experiment`: the quick suite writes the whole report with its figures, a second
+//! invocation redoes only the runs that are not finished, and results from another scene are
+//! refused.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -70,6 +71,33 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
     assert!(text(&second).contains("24 jobs, 22 already done, 2 to run"), "{}", text(&second));
     assert!(text(&second).contains("[  1/2] demonstrations scene1 seed 1"), "{}", text(&second));
     assert!(text(&second).contains("MAG scene1 6k seed 1"), "{}", text(&second));
+    assert!(out.join("runs/mag-scene1-6k-seed1/summary.json").exists());
+
+    // Results made in another scene are refused, not mixed in, and nothing is removed.
+    let changed = out.join("scene1-wider.toml");
+    let scene1 =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/scene1.toml")).unwrap();
+    std::fs::write(&changed, format!("{scene1}\n[expert]\nobstacle_clearance = 1.5\n")).unwrap();
+    let c = changed.to_str().unwrap();
+    let third = mag(&[
+        "experiment",
+        "--suite",
+        "quick",
+        "--seeds",
+        "1",
+        "--out",
+        o,
+        "--scene",
+        c,
+        "--scene",
+        "scene2",
+    ]);
+    assert!(!third.status.success(), "{}", text(&third));
+    assert!(
+        text(&third).contains("expert scene1 seed 1") && text(&third).contains("hash"),
+        "{}",
+        text(&third)
+    );
     assert!(out.join("runs/mag-scene1-6k-seed1/summary.json").exists());
     let _ = std::fs::remove_dir_all(&out);
 }

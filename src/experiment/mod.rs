@@ -3,7 +3,8 @@
 //! trained policy and the expert with the Monte Carlo tracking test, and writes `report.md` with
 //! Tables 1-4 and the figures. A run whose folder holds `summary.json` is done and is not redone;
 //! an interrupted run resumes from its newest checkpoint, so the command can be stopped and
-//! started again at any point.
+//! started again at any point. Results already in the folder that were made from another scene
+//! or run config than the suite's now are refused, never mixed into the tables.
 
 mod figures;
 mod paper;
@@ -21,8 +22,10 @@ use clap::Args;
 use mag_actor::eval::{EvalSettings, evaluate};
 use mag_actor::expert::Expert;
 use mag_actor::scene::Scene;
+use mag_protocol::demo::Demonstrations;
 
 use crate::learn::{Eval, Progress};
+use crate::run_config::RunConfig;
 pub use suite::Suite;
 use suite::{Spec, algorithm_label};
 
@@ -65,6 +68,67 @@ impl Job {
         }
     }
 
+    /// Why what the job's folder already holds was made from other inputs than this suite's
+    /// (`scene_hash`, the run config), if it was; files not yet written are not stale.
+    fn stale(&self, out: &Path, scene_hash: u64) -> Option<String> {
+        let hash_of = |summary: &Path| -> Option<String> {
+            let text = std::fs::read_to_string(summary).ok()?;
+            let v: serde_json::Value = match serde_json::from_str(&text) {
+                Ok(v) => v,
+                Err(e) => return Some(format!("{} is not readable JSON ({e})", summary.display())),
+            };
+            let found = v["evaluation"]["scene_hash"].as_str().unwrap_or("none");
+            (found != format!("{scene_hash:016x}"))
+                .then(|| format!("{} was made in a scene with hash {found}", summary.display()))
+        };
+        match self {
+            Job::Run(s) => {
+                let dir = s.folder(out);
+                let cfg = dir.join("config.toml");
+                // Compared without the demonstrations' path, which follows how --out is spelt.
+                let without_demos = |mut c: RunConfig| {
+                    c.demos.clear();
+                    c.to_toml()
+                };
+                if let Ok(text) = std::fs::read_to_string(&cfg) {
+                    let same = toml::from_str::<RunConfig>(&text)
+                        .is_ok_and(|c| without_demos(c) == without_demos(s.cfg.clone()));
+                    if !same {
+                        return Some(format!(
+                            "{} differs from the suite's config for this run",
+                            cfg.display()
+                        ));
+                    }
+                }
+                hash_of(&dir.join(SUMMARY))
+            }
+            Job::Expert { scene_name, seed, .. } => {
+                hash_of(&expert_folder(out, scene_name, *seed).join(SUMMARY))
+            }
+            Job::Demos(s) => {
+                let path = self.done_file(out);
+                if !path.exists() {
+                    return None;
+                }
+                match Demonstrations::read(&path) {
+                    Err(e) => Some(format!("{}: {e}", path.display())),
+                    Ok(d) if d.header.scene_hash != scene_hash => Some(format!(
+                        "{} was recorded in a scene with hash {:016x}",
+                        path.display(),
+                        d.header.scene_hash
+                    )),
+                    Ok(d) if d.episodes() != u64::from(s.cfg.demo_episodes) => Some(format!(
+                        "{} holds {} episodes, not {}",
+                        path.display(),
+                        d.episodes(),
+                        s.cfg.demo_episodes
+                    )),
+                    Ok(_) => None,
+                }
+            }
+        }
+    }
+
     fn label(&self) -> String {
         match self {
             Job::Run(s) => format!(
@@ -104,8 +168,10 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
     let jobs_n = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     anyhow::ensure!((1..=256).contains(&jobs_n), "--jobs: {jobs_n} is not in 1..=256");
     let mut scenes = Vec::new();
+    let mut hashes = Vec::new();
     for s in &a.scenes {
         let scene = Scene::load(s)?;
+        hashes.push(scene.config_hash());
         let name =
             scene.auv().with_context(|| format!("--scene {s}: experiments need AUV scenes"))?.name.clone();
         anyhow::ensure!(
@@ -129,6 +195,25 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         }
     }
     all.extend(specs.iter().cloned().map(|s| Job::Run(Box::new(s))));
+    let hash = |name: &str| scenes.iter().zip(&hashes).find(|((_, n), _)| n == name).map_or(0, |(_, h)| *h);
+    let stale: Vec<String> = all
+        .iter()
+        .filter_map(|j| {
+            let name = match j {
+                Job::Run(s) | Job::Demos(s) => &s.scene_name,
+                Job::Expert { scene_name, .. } => scene_name,
+            };
+            j.stale(&out, hash(name)).map(|why| format!("{}: {why}", j.label()))
+        })
+        .collect();
+    anyhow::ensure!(
+        stale.is_empty(),
+        "{}: {} jobs hold results made from other inputs than this suite's (a scene or run config \
+         changed since); remove them, or give another --out, to run them again:\n  {}",
+        out.display(),
+        stale.len(),
+        stale.join("\n  ")
+    );
     let mut pending: Vec<Job> = all.iter().filter(|j| !j.done_file(&out).exists()).cloned().collect();
     // Demonstrations first, as the runs read them; then the longest first.
     pending.sort_by(|x, y| {
