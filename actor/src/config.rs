@@ -463,6 +463,7 @@ impl SceneConfig {
         ] {
             non_negative(v, &format!("expert.{n}"))?;
         }
+        check(x.plan_substeps >= 1, "expert.plan_substeps", "must be >= 1")?;
         check(x.max_speed >= x.min_speed, "expert.max_speed", "must be >= min_speed")?;
         check(x.brake_margin <= 1.0, "expert.brake_margin", "must be <= 1")?;
         check(x.current_gain <= 1.0, "expert.current_gain", "must be <= 1")?;

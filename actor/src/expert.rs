@@ -52,7 +52,7 @@ pub struct ExpertConfig {
     /// Fraction of the coasting distance a closing speed may use (1 = no margin). Default 0.7.
     pub brake_margin: f64,
     /// How far ahead of the target along the loop (m) the vehicle slows for it rather than
-    /// going round to catch up. Default 3.
+    /// going round to catch up. Default 6.
     pub ahead_tolerance: f64,
     /// Pure-pursuit lookahead of the heading loop (m): a heading error a is steered out with
     /// curvature 2 sin(a) / lookahead. Default 4.
@@ -86,6 +86,10 @@ pub struct ExpertConfig {
     pub plan_distance: f64,
     /// Time step of the simulated plans (s). Default 0.3.
     pub plan_step: f64,
+    /// RK4 sub-steps per plan step. One 0.3 s step is beyond the stability limit of the
+    /// vehicle model's integration: the simulated vehicle blew up to NaN or infinity in most
+    /// plans, which left the choice to chance. Default 3 (0.1 s).
+    pub plan_substeps: u32,
     /// Time between two choices of manoeuvre (s). Default 0.1 (every control step).
     pub replan_every: f64,
     /// Cost of a simulated step in contact with a wall (m, as distance). Default 3.
@@ -118,6 +122,7 @@ impl Default for ExpertConfig {
             plan_hold: 1.5,
             plan_distance: 8.0,
             plan_step: 0.3,
+            plan_substeps: 3,
             replan_every: 0.1,
             wall_cost: 3.0,
             current_gain: 0.05,
@@ -432,7 +437,7 @@ impl Expert {
     /// Cost of a manoeuvre followed by the guidance law, simulated to the horizon with the
     /// vehicle model against the target's predicted motion along its loop: the sum over plan
     /// steps of the distance to the station, the final distance counted `TERMINAL_WEIGHT` more
-    /// times, and contact penalties.
+    /// times, and contact penalties; infinite when the simulation diverges.
     fn plan_cost(&self, sit: &Situation, act: ActuatorState, plan: Manoeuvre, cost_bound: f64) -> f64 {
         let k = &self.cfg;
         let m = &self.model;
@@ -444,10 +449,15 @@ impl Expert {
         for i in 0..steps {
             let a = plan.action(i as f64 * k.plan_step, self.guide(&sim, &mut memory));
             let cmd = m.actuators().command(a[0], a[1]);
-            let contacts = m.advance(&mut sim.vehicle, &mut act, cmd, k.plan_step, 1, sim.current);
+            let contacts =
+                m.advance(&mut sim.vehicle, &mut act, cmd, k.plan_step, k.plan_substeps, sim.current);
             sim.s_t += sim.v_t * k.plan_step;
             let st = self.station_at(sim.s_t, l_s);
             last = (sim.vehicle.x - st.0).hypot(sim.vehicle.y - st.1);
+            if !last.is_finite() {
+                // A diverged simulation says nothing about the plan: never choose it.
+                return f64::INFINITY;
+            }
             cost += last;
             if contacts.obstacle {
                 return cost + COLLISION_COST;
@@ -604,6 +614,37 @@ mod tests {
             let (lo, hi) = (i.floor() as usize, (i.ceil() as usize).min(TURN_TABLE - 1));
             let back = e.turns[lo] + (e.turns[hi] - e.turns[lo]) * (i - i.floor());
             assert!((back - kappa.abs()).abs() < 1e-9 && rudder.signum() == kappa.signum());
+        }
+    }
+
+    /// Every candidate the expert weighs along a tracking run, in the obstacle scene, simulates
+    /// to a finite cost: with one 0.3 s step per plan most of them diverged.
+    #[test]
+    fn plans_along_a_tracking_run_simulate_without_diverging() {
+        use crate::auv_env::{AuvEnv, Mode};
+        use crate::env::Env;
+        use crate::scene::Scene;
+        use mag_protocol::spaces::AUV_OBS_DIM;
+        let scene = Scene::load("scene3").unwrap().auv().unwrap().clone();
+        let mut expert = Expert::new(&scene);
+        let mut env = AuvEnv::new(AuvModel::new(&scene), Mode::Tracking { steps: 400 });
+        let mut obs = vec![0.0f32; AUV_OBS_DIM];
+        let mut action = [0.0f32; 2];
+        let holds =
+            THROTTLES.iter().flat_map(|&t| STEERINGS.iter().map(move |&s| Manoeuvre::Hold([t, s], 1.5)));
+        let plans: Vec<Manoeuvre> = std::iter::once(Manoeuvre::Guide).chain(holds).collect();
+        for episode in 0..2 {
+            env.reset(episode, &mut obs).unwrap();
+            expert.reset();
+            for step in 0..400 {
+                let (sit, act) = expert.situation(&obs);
+                for &plan in &plans {
+                    let cost = expert.plan_cost(&sit, act, plan, f64::INFINITY);
+                    assert!(cost.is_finite(), "episode {episode} step {step}: {plan:?} costs {cost}");
+                }
+                expert.act(&obs, &mut action);
+                env.step(&action, &mut obs).unwrap();
+            }
         }
     }
 }

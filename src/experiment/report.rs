@@ -361,10 +361,14 @@ const DEPARTURES: &str = "## Departures from the paper\n\n\
   one that steers into a wall can still be left against it, since it cannot reverse.\n\
 - Expert: a model-predictive guidance controller written for this simulator (`actor/src/expert.rs`); the \
   paper does not describe its demonstrations. In scene 2 it runs its guidance law without the planner \
-  (`[expert] plan = false` in `configs/scene2.toml`): planning was no better there (d 7.23 against 6.96 m \
-  over seeds 1-6) and MAG imitated the planner far worse (12.4 m against 7.5 m over seeds 1-3). In scene 3 \
-  its guidance law passes obstacles 2 m clear instead of 1.2 m (`[expert] obstacle_clearance`), which left \
-  MAG's errors more room (d 5.7 against 6.6 m, 27 against 33 collision violations over seeds 1-6).\n\
+  (`[expert] plan = false` in `configs/scene2.toml`): planning is worse there (d 7.92 against 7.25 m over \
+  seeds 1-3) and MAG imitated the planner far worse (12.4 m against 7.5 m over seeds 1-3, before the \
+  integration fix below). In scene 3 its guidance law passes obstacles 2 m clear instead of 1.2 m \
+  (`[expert] obstacle_clearance`), which left MAG's errors more room (d 5.7 against 6.6 m, 27 against 33 \
+  collision violations over seeds 1-6, before that fix). The planner simulates its candidates in 0.1 s RK4 \
+  steps (`plan_substeps = 3`); with one 0.3 s step, as it used to, most simulated plans diverged and \
+  were never chosen, which left a weaker expert (d 3.78 m in scene 1 and 4.21 m in scene 3 against 3.45 \
+  and 3.02 m now, seeds 1-3).\n\
 - Behavioural cloning: GAIL and MAG add ML-Agents' behavioural-cloning term (`ppo.bc_strength`) on the same \
   demonstrations; GAIL's reward alone did not teach station keeping within 100,000 steps (see the issue notes).\n\
 - Memory: the paper's LSTM (memory 256, sequence length 64) is not used; all policies are feed-forward \
