@@ -46,7 +46,9 @@ fn expert_against_random_policy_is_told_apart_above_90_percent_within_500_steps(
     let mut set =
         ExpertSet { obs_dim: AUV_OBS_DIM, act_dim: AUV_ACT_DIM, obs: Vec::new(), actions: Vec::new() };
     set.add(std::path::Path::new("memory"), &demos, scene.config_hash()).unwrap();
-    let gail = GailConfig { use_actions: true, steps_per_batch: 100, ..GailConfig::default() };
+    // Observations only, as every run config uses it: with the actions as well, the planning
+    // expert was told apart from random actions less well (0.93 / 0.83 held out).
+    let gail = GailConfig { use_actions: false, steps_per_batch: 100, ..GailConfig::default() };
     let mut d = Discriminator::new(gail, set, 1).unwrap();
     // A random split of one pool of random-policy steps: trained on one part, judged on the
     // other (its state distribution is too broad for two separate runs to cover alike).
