@@ -88,7 +88,7 @@ pub struct ExpertConfig {
     pub plan_step: f64,
     /// RK4 sub-steps per plan step. One 0.3 s step is beyond the stability limit of the
     /// vehicle model's integration: the simulated vehicle blew up to NaN or infinity in most
-    /// plans, which left the choice to chance. Default 3 (0.1 s).
+    /// plans, which were then never chosen. Default 3 (0.1 s).
     pub plan_substeps: u32,
     /// Time between two choices of manoeuvre (s). Default 0.1 (every control step).
     pub replan_every: f64,
@@ -490,14 +490,17 @@ impl Expert {
         near_target || near_wall || near_obstacle
     }
 
+    /// The candidate manoeuvres besides the guidance law: every action of the grid, held.
+    fn holds(&self) -> impl Iterator<Item = Manoeuvre> {
+        let hold = self.cfg.plan_hold;
+        THROTTLES.iter().flat_map(move |&t| STEERINGS.iter().map(move |&s| Manoeuvre::Hold([t, s], hold)))
+    }
+
     /// The cheapest manoeuvre from this situation.
     fn choose(&self, sit: &Situation, act: ActuatorState) -> Manoeuvre {
         let mut best = Manoeuvre::Guide;
         let mut best_cost = self.plan_cost(sit, act, best, f64::INFINITY);
-        let hold = self.cfg.plan_hold;
-        let holds =
-            THROTTLES.iter().flat_map(|&t| STEERINGS.iter().map(move |&s| Manoeuvre::Hold([t, s], hold)));
-        for plan in holds {
+        for plan in self.holds() {
             let cost = self.plan_cost(sit, act, plan, best_cost);
             if cost < best_cost {
                 (best, best_cost) = (plan, cost);
@@ -630,9 +633,7 @@ mod tests {
         let mut env = AuvEnv::new(AuvModel::new(&scene), Mode::Tracking { steps: 400 });
         let mut obs = vec![0.0f32; AUV_OBS_DIM];
         let mut action = [0.0f32; 2];
-        let holds =
-            THROTTLES.iter().flat_map(|&t| STEERINGS.iter().map(move |&s| Manoeuvre::Hold([t, s], 1.5)));
-        let plans: Vec<Manoeuvre> = std::iter::once(Manoeuvre::Guide).chain(holds).collect();
+        let plans: Vec<Manoeuvre> = std::iter::once(Manoeuvre::Guide).chain(expert.holds()).collect();
         for episode in 0..2 {
             env.reset(episode, &mut obs).unwrap();
             expert.reset();

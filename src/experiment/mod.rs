@@ -168,16 +168,16 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
     let jobs_n = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     anyhow::ensure!((1..=256).contains(&jobs_n), "--jobs: {jobs_n} is not in 1..=256");
     let mut scenes = Vec::new();
-    let mut hashes = Vec::new();
+    let mut hashes = std::collections::HashMap::new();
     for s in &a.scenes {
         let scene = Scene::load(s)?;
-        hashes.push(scene.config_hash());
         let name =
             scene.auv().with_context(|| format!("--scene {s}: experiments need AUV scenes"))?.name.clone();
         anyhow::ensure!(
-            !scenes.iter().any(|(_, n)| *n == name),
+            !hashes.contains_key(&name),
             "--scene {s}: a scene named '{name}' is already in the suite"
         );
+        hashes.insert(name.clone(), scene.config_hash());
         scenes.push((s.clone(), name));
     }
     let specs = suite::plan(a.suite, &scenes, a.seeds)?;
@@ -195,7 +195,6 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         }
     }
     all.extend(specs.iter().cloned().map(|s| Job::Run(Box::new(s))));
-    let hash = |name: &str| scenes.iter().zip(&hashes).find(|((_, n), _)| n == name).map_or(0, |(_, h)| *h);
     let stale: Vec<String> = all
         .iter()
         .filter_map(|j| {
@@ -203,7 +202,7 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
                 Job::Run(s) | Job::Demos(s) => &s.scene_name,
                 Job::Expert { scene_name, .. } => scene_name,
             };
-            j.stale(&out, hash(name)).map(|why| format!("{}: {why}", j.label()))
+            j.stale(&out, hashes[name]).map(|why| format!("{}: {why}", j.label()))
         })
         .collect();
     anyhow::ensure!(
