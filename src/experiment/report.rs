@@ -371,6 +371,10 @@ const DEPARTURES: &str = "## Departures from the paper\n\n\
   and 3.02 m now, seeds 1-3).\n\
 - Behavioural cloning: GAIL and MAG add ML-Agents' behavioural-cloning term (`ppo.bc_strength`) on the same \
   demonstrations; GAIL's reward alone did not teach station keeping within 100,000 steps (see the issue notes).\n\
+- Epochs: PPO, GAIL and MAG make 20 passes over each 2048-step buffer (`ppo.epochs`; the paper gives no \
+  number, ML-Agents' default is 3), each update stopping early once the KL bound of eq. (9) is passed. With 3, \
+  MAG's d in scene 1 was 5.50 m over seeds 1-3, with 8 4.20, with 12 3.78 and with 20 3.46 m; in scene 3 \
+  5.80, 4.41, 3.64 and 3.61 m.\n\
 - Memory: the paper's LSTM (memory 256, sequence length 64) is not used; all policies are feed-forward \
   2-layer MLPs of the paper's widths.\n\
 - SAC: gradient updates every `sac.update_every` env steps as the config says (the paper does not give a \
