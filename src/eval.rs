@@ -1,10 +1,11 @@
 //! `mag eval`: the paper's Monte Carlo tracking test.
 
-use std::path::PathBuf;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use mag_actor::eval::{EvalReport, EvalSettings, evaluate};
+use mag_actor::eval::{EvalReport, EvalSettings, Trace, evaluate};
 use mag_actor::scene::Scene;
 
 #[derive(Args, Debug)]
@@ -30,6 +31,10 @@ pub struct EvalArgs {
     /// Write PNG figures of the first episode into this folder.
     #[arg(long)]
     plot: Option<PathBuf>,
+    /// Write every episode step by step (positions, heading, surge, actions, contacts) as CSV to
+    /// this file.
+    #[arg(long)]
+    trace: Option<PathBuf>,
 }
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
@@ -47,12 +52,48 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
         println!("wrote {}", path.display());
     }
+    if let Some(path) = &a.trace {
+        write_steps(path, &traces)?;
+        println!("wrote {}", path.display());
+    }
     if let Some(dir) = &a.plot {
         let files = crate::plot::episode_figures(dir, cfg, &traces[0], &report.policy)?;
         for f in files {
             println!("wrote {}", f.display());
         }
     }
+    Ok(())
+}
+
+/// The header of `--trace` files; one row per step, episodes numbered from 0 as in the report.
+const STEPS_HEADER: &str = "episode,step,auv_x,auv_y,heading_deg,surge,target_x,target_y,distance,\
+                            throttle,steering,wall,collision";
+
+fn write_steps(path: &Path, traces: &[Trace]) -> anyhow::Result<()> {
+    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    writeln!(w, "{STEPS_HEADER}")?;
+    for (e, t) in traces.iter().enumerate() {
+        for i in 0..t.distance.len() {
+            writeln!(
+                w,
+                "{e},{},{},{},{},{},{},{},{},{},{},{},{}",
+                i + 1,
+                t.auv[i][0],
+                t.auv[i][1],
+                t.heading[i].to_degrees(),
+                t.surge[i],
+                t.target[i][0],
+                t.target[i][1],
+                t.distance[i],
+                t.actions[i][0],
+                t.actions[i][1],
+                u8::from(t.wall[i]),
+                u8::from(t.collision[i])
+            )?;
+        }
+    }
+    w.flush().with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
 
@@ -124,4 +165,50 @@ pub fn final_evaluation(
         report.pooled.capture_rate
     );
     Ok((serde_json::to_value(&report)?, traces.swap_remove(0)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mag_actor::policy::Policy;
+
+    /// Full throttle, rudder amidships: bound to run into the walls.
+    struct Straight;
+
+    impl Policy for Straight {
+        fn name(&self) -> String {
+            "straight".into()
+        }
+        fn act(&mut self, _obs: &[f32], action: &mut [f32]) {
+            action.copy_from_slice(&[1.0, 0.0]);
+        }
+    }
+
+    #[test]
+    fn the_step_trace_has_every_step_of_every_episode_and_its_contacts() {
+        let scene = Scene::load("scene3").unwrap();
+        let cfg = scene.auv().unwrap();
+        let settings = EvalSettings { episodes: 3, steps: 400, seed: 5 };
+        let (report, traces) = evaluate(cfg, scene.config_hash(), &mut Straight, settings).unwrap();
+        let path = std::env::temp_dir().join(format!("mag-steps-{}.csv", std::process::id()));
+        write_steps(&path, &traces).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+        assert_eq!(header.len(), 13, "{header:?}");
+        let rows: Vec<Vec<f64>> =
+            lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect()).collect();
+        assert_eq!(rows.len(), 3 * 400);
+        assert!(rows.iter().all(|r| r.len() == header.len()));
+        let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+        assert_eq!(rows[400][col("episode")], 1.0);
+        assert_eq!(rows[400][col("step")], 1.0);
+        assert!(rows.iter().all(|r| r[col("throttle")] == 1.0 && r[col("steering")] == 0.0));
+        assert!(rows.iter().any(|r| r[col("wall")] == 1.0), "a vehicle that never turns meets a wall");
+        let cv: f64 = rows.iter().map(|r| r[col("collision")]).sum();
+        assert_eq!(cv, f64::from(report.pooled.tracking.collisions));
+        let d = rows.iter().map(|r| r[col("distance")]).sum::<f64>() / rows.len() as f64;
+        assert!((d - report.pooled.tracking.mean_distance).abs() < 1e-3, "{d}");
+    }
 }

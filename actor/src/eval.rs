@@ -162,12 +162,23 @@ pub struct EvalReport {
     pub per_episode: Vec<EpisodeStats>,
 }
 
-/// The positions of one episode, step by step, for figures.
+/// One episode, step by step: the positions (m) and distances (m) that the figures draw, and
+/// what the vehicle did, for reading a failure (`mag eval --trace`). A trace read back from a
+/// run's `trace.csv` holds the positions and distances only.
 #[derive(Debug, Clone, Default)]
 pub struct Trace {
     pub auv: Vec<[f32; 2]>,
     pub target: Vec<[f32; 2]>,
     pub distance: Vec<f32>,
+    /// Heading (rad, counter-clockwise from +x) and surge through the water (m/s).
+    pub heading: Vec<f32>,
+    pub surge: Vec<f32>,
+    /// The action the policy took (throttle, steering), before clipping.
+    pub actions: Vec<[f32; 2]>,
+    /// Whether the hull touched a wall, and whether an obstacle contact began (a collision
+    /// violation), in the step.
+    pub wall: Vec<bool>,
+    pub collision: Vec<bool>,
 }
 
 /// Runs the tracking test. Returns the report and the trace of every episode.
@@ -206,6 +217,11 @@ pub fn evaluate(
             trace.auv.push([v.x as f32, v.y as f32]);
             trace.target.push([t.x as f32, t.y as f32]);
             trace.distance.push(info.distance as f32);
+            trace.heading.push(v.s.atan2(v.c) as f32);
+            trace.surge.push(v.u as f32);
+            trace.actions.push(action);
+            trace.wall.push(info.wall);
+            trace.collision.push(info.collision);
             collisions += u32::from(info.collision);
             within += u64::from(info.captured);
             if info.captured && first_capture.is_none() {

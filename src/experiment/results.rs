@@ -221,6 +221,7 @@ mod tests {
             auv: vec![[1.5, -2.25], [1.75, -2.0]],
             target: vec![[3.0, 4.0], [3.125, 4.5]],
             distance: vec![6.5, 6.75],
+            ..Trace::default()
         };
         write_trace(&path, &t).unwrap();
         let back = read_trace(&path).unwrap().unwrap();
