@@ -8,6 +8,8 @@ use clap::Args;
 use mag_actor::eval::{EvalReport, EvalSettings, Trace, evaluate};
 use mag_actor::scene::Scene;
 
+use crate::experiment::results::{TRACE_HEADER, write_csv, write_trace_fields};
+
 #[derive(Args, Debug)]
 pub struct EvalArgs {
     /// Built-in scene name or path to a scene TOML file.
@@ -65,36 +67,29 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The header of `--trace` files; one row per step, episodes numbered from 0 as in the report.
-const STEPS_HEADER: &str = "episode,step,auv_x,auv_y,heading_deg,surge,target_x,target_y,distance,\
-                            throttle,steering,wall,collision";
-
+/// `--trace`: the columns of a run's `trace.csv` for every step of every episode (numbered from
+/// 0 as in the report), then what the vehicle did in the step.
 fn write_steps(path: &Path, traces: &[Trace]) -> anyhow::Result<()> {
-    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(file);
-    writeln!(w, "{STEPS_HEADER}")?;
-    for (e, t) in traces.iter().enumerate() {
-        for i in 0..t.distance.len() {
-            writeln!(
-                w,
-                "{e},{},{},{},{},{},{},{},{},{},{},{},{}",
-                i + 1,
-                t.auv[i][0],
-                t.auv[i][1],
-                t.heading[i].to_degrees(),
-                t.surge[i],
-                t.target[i][0],
-                t.target[i][1],
-                t.distance[i],
-                t.actions[i][0],
-                t.actions[i][1],
-                u8::from(t.wall[i]),
-                u8::from(t.collision[i])
-            )?;
+    let header = format!("episode,{TRACE_HEADER},heading_deg,surge,throttle,steering,wall,collision");
+    write_csv(path, &header, |w| {
+        for (e, t) in traces.iter().enumerate() {
+            for i in 0..t.distance.len() {
+                write!(w, "{e},")?;
+                write_trace_fields(w, t, i)?;
+                writeln!(
+                    w,
+                    ",{},{},{},{},{},{}",
+                    t.heading[i].to_degrees(),
+                    t.surge[i],
+                    t.actions[i][0],
+                    t.actions[i][1],
+                    u8::from(t.wall[i]),
+                    u8::from(t.collision[i])
+                )?;
+            }
         }
-    }
-    w.flush().with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+        Ok(())
+    })
 }
 
 fn print_report(r: &EvalReport) {

@@ -9,7 +9,7 @@
 mod figures;
 mod paper;
 mod report;
-mod results;
+pub(crate) mod results;
 mod suite;
 
 use std::collections::VecDeque;

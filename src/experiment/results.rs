@@ -169,25 +169,45 @@ fn read_curve(path: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
     Ok(curve)
 }
 
+/// The columns of `trace.csv`, which `mag eval --trace` extends.
+pub const TRACE_HEADER: &str = "step,auv_x,auv_y,target_x,target_y,distance";
+
+/// Writes step `i` (from 0) of `t` in the columns of [`TRACE_HEADER`], without a line end.
+pub fn write_trace_fields(w: &mut impl Write, t: &Trace, i: usize) -> std::io::Result<()> {
+    write!(
+        w,
+        "{},{},{},{},{},{}",
+        i + 1,
+        t.auv[i][0],
+        t.auv[i][1],
+        t.target[i][0],
+        t.target[i][1],
+        t.distance[i]
+    )
+}
+
+/// Creates `path` and writes `header` and then whatever `body` writes; errors name the file.
+pub fn write_csv(
+    path: &Path,
+    header: &str,
+    body: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
+) -> anyhow::Result<()> {
+    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    writeln!(w, "{header}")
+        .and_then(|()| body(&mut w))
+        .and_then(|()| w.flush())
+        .with_context(|| format!("writing {}", path.display()))
+}
+
 pub fn write_trace(path: &Path, t: &Trace) -> anyhow::Result<()> {
-    let mut w = std::io::BufWriter::new(
-        std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?,
-    );
-    writeln!(w, "step,auv_x,auv_y,target_x,target_y,distance")?;
-    for i in 0..t.distance.len() {
-        writeln!(
-            w,
-            "{},{},{},{},{},{}",
-            i + 1,
-            t.auv[i][0],
-            t.auv[i][1],
-            t.target[i][0],
-            t.target[i][1],
-            t.distance[i]
-        )?;
-    }
-    w.flush().with_context(|| format!("writing {}", path.display()))?;
-    Ok(())
+    write_csv(path, TRACE_HEADER, |w| {
+        for i in 0..t.distance.len() {
+            write_trace_fields(w, t, i)?;
+            writeln!(w)?;
+        }
+        Ok(())
+    })
 }
 
 fn read_trace(path: &Path) -> anyhow::Result<Option<Trace>> {
