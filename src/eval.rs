@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::Args;
 use mag_actor::eval::{EvalReport, EvalSettings, Trace, evaluate};
+use mag_actor::expert::Expert;
+use mag_actor::policy::Policy;
 use mag_actor::scene::Scene;
 
 use crate::experiment::results::{TRACE_HEADER, write_csv, write_trace_fields};
@@ -33,8 +35,8 @@ pub struct EvalArgs {
     /// Write PNG figures of the first episode into this folder.
     #[arg(long)]
     plot: Option<PathBuf>,
-    /// Write every episode step by step (positions, heading, surge, actions, contacts) as CSV to
-    /// this file.
+    /// Write every episode step by step (positions, heading, surge, actions, contacts, and what
+    /// the expert would have done in the same state) as CSV to this file.
     #[arg(long)]
     trace: Option<PathBuf>,
 }
@@ -46,7 +48,11 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let cfg = scene.auv()?;
     let mut policy = crate::policy::resolve(&a.policy, cfg)?;
     let settings = EvalSettings { episodes: a.episodes, steps: a.steps, seed: a.seed };
-    let (report, traces) = evaluate(cfg, scene.config_hash(), policy.as_mut(), settings)
+    // The expert shadows the policy only for the step trace: it plans at every step, which
+    // would slow a plain evaluation for nothing.
+    let mut expert = a.trace.as_ref().map(|_| Expert::new(cfg));
+    let shadow = expert.as_mut().map(|e| e as &mut dyn Policy);
+    let (report, traces) = evaluate(cfg, scene.config_hash(), policy.as_mut(), shadow, settings)
         .with_context(|| format!("evaluating in scene '{}'", cfg.name))?;
     print_report(&report);
     if let Some(path) = &a.json {
@@ -68,9 +74,12 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
 }
 
 /// `--trace`: the columns of a run's `trace.csv` for every step of every episode (numbered from
-/// 0 as in the report), then what the vehicle did in the step.
+/// 0 as in the report), then what the vehicle did in the step and what the expert would have
+/// done (traces evaluated with the expert as shadow).
 fn write_steps(path: &Path, traces: &[Trace]) -> anyhow::Result<()> {
-    let header = format!("episode,{TRACE_HEADER},heading_deg,surge,throttle,steering,wall,collision");
+    let header = format!(
+        "episode,{TRACE_HEADER},heading_deg,surge,throttle,steering,wall,collision,expert_throttle,expert_steering"
+    );
     write_csv(path, &header, |w| {
         for (e, t) in traces.iter().enumerate() {
             for i in 0..t.distance.len() {
@@ -78,13 +87,15 @@ fn write_steps(path: &Path, traces: &[Trace]) -> anyhow::Result<()> {
                 write_trace_fields(w, t, i)?;
                 writeln!(
                     w,
-                    ",{},{},{},{},{},{}",
+                    ",{},{},{},{},{},{},{},{}",
                     t.heading[i].to_degrees(),
                     t.surge[i],
                     t.actions[i][0],
                     t.actions[i][1],
                     u8::from(t.wall[i]),
-                    u8::from(t.collision[i])
+                    u8::from(t.collision[i]),
+                    t.shadow[i][0],
+                    t.shadow[i][1]
                 )?;
             }
         }
@@ -150,7 +161,7 @@ pub fn final_evaluation(
     )
     .map_err(|e| anyhow::anyhow!("{e}"))?;
     let (report, mut traces) =
-        evaluate(cfg, scene.config_hash(), &mut policy, EvalSettings { episodes, steps, seed })?;
+        evaluate(cfg, scene.config_hash(), &mut policy, None, EvalSettings { episodes, steps, seed })?;
     let t = &report.pooled.tracking;
     tracing::info!(
         "evaluation: d {:.3} m, Var_d {:.3}, collisions {}, capture rate {:.2}",
@@ -165,7 +176,6 @@ pub fn final_evaluation(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mag_actor::policy::Policy;
 
     /// Full throttle, rudder amidships: bound to run into the walls.
     struct Straight;
@@ -184,14 +194,16 @@ mod tests {
         let scene = Scene::load("scene3").unwrap();
         let cfg = scene.auv().unwrap();
         let settings = EvalSettings { episodes: 3, steps: 400, seed: 5 };
-        let (report, traces) = evaluate(cfg, scene.config_hash(), &mut Straight, settings).unwrap();
+        let mut expert = Expert::new(cfg);
+        let (report, traces) =
+            evaluate(cfg, scene.config_hash(), &mut Straight, Some(&mut expert), settings).unwrap();
         let path = std::env::temp_dir().join(format!("mag-steps-{}.csv", std::process::id()));
         write_steps(&path, &traces).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         let _ = std::fs::remove_file(&path);
         let mut lines = text.lines();
         let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-        assert_eq!(header.len(), 13, "{header:?}");
+        assert_eq!(header.len(), 15, "{header:?}");
         let rows: Vec<Vec<f64>> =
             lines.map(|l| l.split(',').map(|v| v.parse::<f64>().unwrap()).collect()).collect();
         assert_eq!(rows.len(), 3 * 400);
@@ -205,5 +217,28 @@ mod tests {
         assert_eq!(cv, f64::from(report.pooled.tracking.collisions));
         let d = rows.iter().map(|r| r[col("distance")]).sum::<f64>() / rows.len() as f64;
         assert!((d - report.pooled.tracking.mean_distance).abs() < 1e-3, "{d}");
+        let steer = col("expert_steering");
+        assert!(rows.iter().all(|r| (-1.0..=1.0).contains(&r[steer])));
+        assert!(rows.iter().any(|r| r[steer] != 0.0), "the expert would have turned somewhere");
+    }
+
+    /// The shadow sees the states the tested policy meets, step by step and episode by
+    /// episode: an expert shadowing the expert agrees with it at every step, and shadowing
+    /// leaves the episode as it was.
+    #[test]
+    fn a_shadow_expert_follows_the_tested_policys_episode() {
+        let scene = Scene::load("scene3").unwrap();
+        let cfg = scene.auv().unwrap();
+        let settings = EvalSettings { episodes: 2, steps: 300, seed: 9 };
+        let (mut driver, mut shadow) = (Expert::new(cfg), Expert::new(cfg));
+        let (_, traces) =
+            evaluate(cfg, scene.config_hash(), &mut driver, Some(&mut shadow), settings).unwrap();
+        for t in &traces {
+            assert_eq!(t.shadow.len(), t.actions.len());
+            assert_eq!(t.shadow, t.actions);
+        }
+        let (_, plain) = evaluate(cfg, scene.config_hash(), &mut Expert::new(cfg), None, settings).unwrap();
+        assert!(plain.iter().all(|t| t.shadow.is_empty()));
+        assert_eq!(plain[0].actions, traces[0].actions, "a shadow does not change the episode");
     }
 }

@@ -179,13 +179,22 @@ pub struct Trace {
     /// violation), in the step.
     pub wall: Vec<bool>,
     pub collision: Vec<bool>,
+    /// What a shadow policy (the expert, as a rule) would have done in the same state
+    /// (throttle, steering), when `evaluate` was given one; empty otherwise.
+    pub shadow: Vec<[f32; 2]>,
 }
 
 /// Runs the tracking test. Returns the report and the trace of every episode.
+///
+/// A `shadow` policy is asked for its action in every state the tested policy meets and told
+/// the action that was run instead, so that it follows the episode as if it were driving; its
+/// answers go into the traces. With the expert as shadow, the traces show where a policy
+/// departs from the expert on the policy's own states, which the demonstrations never show.
 pub fn evaluate(
     scene: &SceneConfig,
     scene_hash: u64,
     policy: &mut dyn Policy,
+    mut shadow: Option<&mut dyn Policy>,
     settings: EvalSettings,
 ) -> Result<(EvalReport, Vec<Trace>), EnvError> {
     let model: Arc<AuvModel> = AuvModel::new(scene);
@@ -200,6 +209,9 @@ pub fn evaluate(
         let seed = episode_seed(settings.seed, 0, u64::from(i));
         env.reset(seed, &mut obs)?;
         policy.reset();
+        if let Some(sh) = shadow.as_deref_mut() {
+            sh.reset();
+        }
         let mut ep = Tracking::default();
         let mut trace = Trace::default();
         let (mut collisions, mut within) = (0u32, 0u64);
@@ -208,6 +220,12 @@ pub fn evaluate(
         let mut training_over = false;
         for step in 1..=settings.steps {
             policy.act(&obs, &mut action);
+            if let Some(sh) = shadow.as_deref_mut() {
+                let mut asked = [0.0f32; 2];
+                sh.act(&obs, &mut asked);
+                sh.executed(&action.map(|a| a.clamp(-1.0, 1.0)));
+                trace.shadow.push(asked);
+            }
             let out = env.step(&action, &mut obs)?;
             let info = out.info;
             let (v, t) = (env.vehicle(), env.target());

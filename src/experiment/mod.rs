@@ -333,7 +333,7 @@ fn run_job(job: &Job, out: &Path, len: suite::Lengths) -> anyhow::Result<String>
             let mut expert = Expert::new(cfg);
             let settings =
                 EvalSettings { episodes: len.eval_episodes, steps: len.eval_steps, seed: seed + 1000 };
-            let (report, traces) = evaluate(cfg, scene.config_hash(), &mut expert, settings)?;
+            let (report, traces) = evaluate(cfg, scene.config_hash(), &mut expert, None, settings)?;
             results::write_trace(&dir.join(TRACE), &traces[0])?;
             let summary = serde_json::json!({ "evaluation": report });
             std::fs::write(&done, serde_json::to_string_pretty(&summary)?)
