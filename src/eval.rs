@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use clap::Args;
 use mag_actor::eval::{EvalReport, EvalSettings, Trace, evaluate};
-use mag_actor::expert::Expert;
 use mag_actor::policy::Policy;
 use mag_actor::scene::Scene;
 
@@ -36,9 +35,14 @@ pub struct EvalArgs {
     #[arg(long)]
     plot: Option<PathBuf>,
     /// Write every episode step by step (positions, heading, surge, actions, contacts, and what
-    /// the expert would have done in the same state) as CSV to this file.
+    /// the shadow policy would have done in the same state) as CSV to this file.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Policy asked, in `--trace`, for its action in every state the tested policy meets:
+    /// `expert` or a policy file (`--policy expert --shadow FILE` asks a trained policy on the
+    /// expert's own states).
+    #[arg(long, default_value = "expert", requires = "trace")]
+    shadow: String,
 }
 
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
@@ -47,13 +51,21 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let scene = Scene::load(&a.scene)?;
     let cfg = scene.auv()?;
     let mut policy = crate::policy::resolve(&a.policy, cfg)?;
+    // Shadowed only for the step trace: the expert plans at every step, which would slow a
+    // plain evaluation for nothing.
+    let mut shadow = match &a.trace {
+        Some(_) => Some(crate::policy::resolve(&a.shadow, cfg).context("--shadow")?),
+        None => None,
+    };
     let settings = EvalSettings { episodes: a.episodes, steps: a.steps, seed: a.seed };
-    // The expert shadows the policy only for the step trace: it plans at every step, which
-    // would slow a plain evaluation for nothing.
-    let mut expert = a.trace.as_ref().map(|_| Expert::new(cfg));
-    let shadow = expert.as_mut().map(|e| e as &mut dyn Policy);
-    let (report, traces) = evaluate(cfg, scene.config_hash(), policy.as_mut(), shadow, settings)
-        .with_context(|| format!("evaluating in scene '{}'", cfg.name))?;
+    let (report, traces) = evaluate(
+        cfg,
+        scene.config_hash(),
+        policy.as_mut(),
+        shadow.as_mut().map(|s| s.as_mut() as &mut dyn Policy),
+        settings,
+    )
+    .with_context(|| format!("evaluating in scene '{}'", cfg.name))?;
     print_report(&report);
     if let Some(path) = &a.json {
         let text = serde_json::to_string_pretty(&report)?;
@@ -74,11 +86,11 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
 }
 
 /// `--trace`: the columns of a run's `trace.csv` for every step of every episode (numbered from
-/// 0 as in the report), then what the vehicle did in the step and what the expert would have
-/// done (traces evaluated with the expert as shadow).
+/// 0 as in the report), then what the vehicle did in the step and what the shadow policy would
+/// have done (traces evaluated with a shadow).
 fn write_steps(path: &Path, traces: &[Trace]) -> anyhow::Result<()> {
     let header = format!(
-        "episode,{TRACE_HEADER},heading_deg,surge,throttle,steering,wall,collision,expert_throttle,expert_steering"
+        "episode,{TRACE_HEADER},heading_deg,surge,throttle,steering,wall,collision,shadow_throttle,shadow_steering"
     );
     write_csv(path, &header, |w| {
         for (e, t) in traces.iter().enumerate() {
@@ -176,6 +188,7 @@ pub fn final_evaluation(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use mag_actor::expert::Expert;
 
     /// Full throttle, rudder amidships: bound to run into the walls.
     struct Straight;
@@ -217,7 +230,7 @@ mod tests {
         assert_eq!(cv, f64::from(report.pooled.tracking.collisions));
         let d = rows.iter().map(|r| r[col("distance")]).sum::<f64>() / rows.len() as f64;
         assert!((d - report.pooled.tracking.mean_distance).abs() < 1e-3, "{d}");
-        let steer = col("expert_steering");
+        let steer = col("shadow_steering");
         assert!(rows.iter().all(|r| (-1.0..=1.0).contains(&r[steer])));
         assert!(rows.iter().any(|r| r[steer] != 0.0), "the expert would have turned somewhere");
     }
