@@ -87,7 +87,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
 
 /// `--trace`: the columns of a run's `trace.csv` for every step of every episode (numbered from
 /// 0 as in the report), then what the vehicle did in the step and what the shadow policy would
-/// have done (traces evaluated with a shadow).
+/// have done (empty fields for traces evaluated without one).
 fn write_steps(path: &Path, traces: &[Trace]) -> anyhow::Result<()> {
     let header = format!(
         "episode,{TRACE_HEADER},heading_deg,surge,throttle,steering,wall,collision,shadow_throttle,shadow_steering"
@@ -97,18 +97,20 @@ fn write_steps(path: &Path, traces: &[Trace]) -> anyhow::Result<()> {
             for i in 0..t.distance.len() {
                 write!(w, "{e},")?;
                 write_trace_fields(w, t, i)?;
-                writeln!(
+                write!(
                     w,
-                    ",{},{},{},{},{},{},{},{}",
+                    ",{},{},{},{},{},{},",
                     t.heading[i].to_degrees(),
                     t.surge[i],
                     t.actions[i][0],
                     t.actions[i][1],
                     u8::from(t.wall[i]),
                     u8::from(t.collision[i]),
-                    t.shadow[i][0],
-                    t.shadow[i][1]
                 )?;
+                match t.shadow.get(i) {
+                    Some([throttle, steering]) => writeln!(w, "{throttle},{steering}")?,
+                    None => writeln!(w, ",")?,
+                }
             }
         }
         Ok(())

@@ -189,7 +189,7 @@ pub struct Trace {
 /// A `shadow` policy is asked for its action in every state the tested policy meets and told
 /// the action that was run instead, so that it follows the episode as if it were driving; its
 /// answers go into the traces. With the expert as shadow, the traces show where a policy
-/// departs from the expert on the policy's own states, which the demonstrations never show.
+/// departs from the expert on the policy's own states rather than on the expert's.
 pub fn evaluate(
     scene: &SceneConfig,
     scene_hash: u64,
