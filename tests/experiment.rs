@@ -1,6 +1,6 @@
 //! `mag experiment`: the quick suite writes the whole report with its figures, a second
-//! invocation redoes only the runs that are not finished, and results from another scene are
-//! refused.
+//! invocation redoes only the runs that are not finished (recording demonstrations only for
+//! them), and results from another scene are refused.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};
@@ -72,6 +72,13 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
     assert!(text(&second).contains("[  1/2] demonstrations scene1 seed 1"), "{}", text(&second));
     assert!(text(&second).contains("MAG scene1 6k seed 1"), "{}", text(&second));
     assert!(out.join("runs/mag-scene1-6k-seed1/summary.json").exists());
+
+    // A finished suite without its demonstrations (as committed) records none and runs nothing.
+    std::fs::remove_dir_all(out.join("demos")).unwrap();
+    let finished = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--out", o]);
+    assert!(finished.status.success(), "{}", text(&finished));
+    assert!(text(&finished).contains("24 jobs, 24 already done, 0 to run"), "{}", text(&finished));
+    assert!(!out.join("demos").exists());
 
     // Results made in another scene are refused, not mixed in, and nothing is removed.
     let changed = out.join("scene1-wider.toml");

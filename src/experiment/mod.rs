@@ -214,6 +214,19 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         stale.join("\n  ")
     );
     let mut pending: Vec<Job> = all.iter().filter(|j| !j.done_file(&out).exists()).cloned().collect();
+    // Demonstrations are recorded for the runs still to do: a finished suite whose `demos/` is not
+    // kept (a committed report) is not recorded again.
+    let readers: Vec<(String, u64)> = pending
+        .iter()
+        .filter_map(|j| match j {
+            Job::Run(s) if s.uses_demos() => Some((s.scene_name.clone(), s.seed)),
+            _ => None,
+        })
+        .collect();
+    pending.retain(|j| match j {
+        Job::Demos(d) => readers.iter().any(|(scene, seed)| *scene == d.scene_name && *seed == d.seed),
+        _ => true,
+    });
     // Demonstrations first, as the runs read them; then the longest first.
     pending.sort_by(|x, y| {
         let demos = |j: &Job| matches!(j, Job::Demos(_));

@@ -53,6 +53,47 @@ fn outcomes(c: Option<&Cell>) -> &[Outcome] {
     c.map_or(&[], |c| c.outcomes.as_slice())
 }
 
+/// Mean over a cell's seeds of a per-run value, skipping non-finite ones (a run too short to
+/// finish an episode has no reward); none when nothing is left.
+fn mean_of(c: Option<&Cell>, f: impl Fn(&Outcome) -> f64) -> Option<f64> {
+    let v: Vec<f64> = of(outcomes(c), f).into_iter().filter(|v| v.is_finite()).collect();
+    (!v.is_empty()).then(|| mean_std(&v).0)
+}
+
+/// Which way a metric of a claim improves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Better {
+    Lower,
+    Higher,
+}
+
+/// The algorithms ordered best first by their values ("MAG 3.46 < GAIL 4.91", `=` between
+/// equal values) and whether MAG leads. A tie for first place does not hold a claim that MAG
+/// is best. None for fewer than two algorithms.
+fn ranking(mut ranked: Vec<(Algorithm, f64)>, better: Better, digits: usize) -> Option<(String, bool)> {
+    if ranked.len() < 2 {
+        return None;
+    }
+    ranked.sort_by(|x, y| match better {
+        Better::Lower => x.1.total_cmp(&y.1),
+        Better::Higher => y.1.total_cmp(&x.1),
+    });
+    let held = ranked[0].0 == Algorithm::Mag && ranked[1].1 != ranked[0].1;
+    let step = if better == Better::Lower { " < " } else { " > " };
+    let mut order = String::new();
+    for (i, (a, v)) in ranked.iter().enumerate() {
+        if i > 0 {
+            order.push_str(if *v == ranked[i - 1].1 { " = " } else { step });
+        }
+        let _ = write!(order, "{} {v:.digits$}", algorithm_label(*a));
+    }
+    Some((order, held))
+}
+
+fn verdict(held: bool) -> &'static str {
+    if held { "held" } else { "**did not hold**" }
+}
+
 pub fn write(out: &Path, suite: Suite, r: &Results, invocation_s: f64) -> anyhow::Result<PathBuf> {
     let timing_path = out.join(TIMING);
     let mut timing: Vec<f64> = std::fs::read_to_string(&timing_path)
@@ -122,10 +163,8 @@ pub fn write(out: &Path, suite: Suite, r: &Results, invocation_s: f64) -> anyhow
 
 fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<()> {
     writeln!(w, "## Which of the paper's claims held here\n")?;
-    let d = |a: Algorithm, s: &str, steps: u64| -> Option<f64> {
-        let o = outcomes(r.cell(a, s, steps));
-        (!o.is_empty()).then(|| mean_std(&of(o, |o| o.test.tracking.mean_distance)).0)
-    };
+    let d =
+        |a: Algorithm, s: &str, steps: u64| mean_of(r.cell(a, s, steps), |o| o.test.tracking.mean_distance);
     let expert_d = |s: &str| -> Option<f64> {
         let o = r.expert(s);
         (!o.is_empty()).then(|| mean_std(&of(o, |o| o.test.tracking.mean_distance)).0)
@@ -155,19 +194,44 @@ fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<
     }
     for (steps, algs) in [(long, &ALGORITHMS[..]), (short, &SHORT_ALGORITHMS[..])] {
         for s in &r.scenes {
-            let mut ranked: Vec<(Algorithm, f64)> =
-                algs.iter().filter_map(|&a| d(a, s, steps).map(|v| (a, v))).collect();
-            if ranked.len() < 2 {
-                continue;
+            let ranked = algs.iter().filter_map(|&a| d(a, s, steps).map(|v| (a, v))).collect();
+            if let Some((order, held)) = ranking(ranked, Better::Lower, 2) {
+                writeln!(
+                    w,
+                    "- Paper: MAG tracks closest ({s}, {steps} steps). Here, by d in m: {order}; the claim {}.",
+                    verdict(held)
+                )?;
             }
-            ranked.sort_by(|x, y| x.1.total_cmp(&y.1));
-            let order: Vec<String> =
-                ranked.iter().map(|(a, v)| format!("{} {v:.2}", algorithm_label(*a))).collect();
-            let verdict = if ranked[0].0 == Algorithm::Mag { "held" } else { "**did not hold**" };
+        }
+    }
+    // Section 4.3 on Table 1: "the average cumulative reward of MAG is higher than PPO, SAC, and
+    // GAIL" in scene 1.
+    if let Some(s) = r.scenes.first() {
+        let ranked = ALGORITHMS
+            .iter()
+            .filter_map(|&a| mean_of(r.cell(a, s, long), |o| o.reward.mean).map(|v| (a, v)))
+            .collect();
+        if let Some((order, held)) = ranking(ranked, Better::Higher, 4) {
             writeln!(
                 w,
-                "- Paper: MAG tracks closest ({s}, {steps} steps). Here, by d in m: {}; the claim {verdict}.",
-                order.join(" < ")
+                "- Paper: MAG's mean training reward is the highest ({s}). Here R_ave is {order}; the claim {}.",
+                verdict(held)
+            )?;
+        }
+    }
+    // Table 2: MAG makes the fewest collision violations in scene 3 (PPO 4, SAC 4, GAIL 2, MAG 1).
+    if let Some(s3) = r.scenes.get(2) {
+        let ranked = ALGORITHMS
+            .iter()
+            .filter_map(|&a| {
+                mean_of(r.cell(a, s3, long), |o| f64::from(o.test.tracking.collisions)).map(|v| (a, v))
+            })
+            .collect();
+        if let Some((order, held)) = ranking(ranked, Better::Lower, 2) {
+            writeln!(
+                w,
+                "- Paper: MAG makes the fewest collision violations ({s3}). Here, per run: {order}; the claim {}.",
+                verdict(held)
             )?;
         }
     }
@@ -183,7 +247,7 @@ fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<
                 w,
                 "- Paper: MAG's training reward varies less than PPO's and SAC's ({s}). Here R_var is MAG {m:.4}, \
                  PPO {p:.4}, SAC {q:.4}; the claim {}.",
-                if held { "held" } else { "**did not hold**" }
+                verdict(held)
             )?;
         }
     }
@@ -381,3 +445,32 @@ const DEPARTURES: &str = "## Departures from the paper\n\n\
   training frequency), to keep the suite within an hour on 2 cores.\n\
 - Seeds: the paper reports one run per cell; here cells are mean ± std over seeds.\n\
 - Training time: measured on one CPU core per run, not the paper's GPU.\n";
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_claim_that_mag_is_best_holds_only_when_mag_leads_alone() {
+        let (order, held) = ranking(
+            vec![(Algorithm::Ppo, 2.0), (Algorithm::Mag, 1.0), (Algorithm::Gail, 3.0)],
+            Better::Lower,
+            2,
+        )
+        .unwrap();
+        assert_eq!(order, "MAG 1.00 < PPO 2.00 < GAIL 3.00");
+        assert!(held);
+        let (order, held) =
+            ranking(vec![(Algorithm::Mag, 1.0), (Algorithm::Gail, 1.0)], Better::Lower, 1).unwrap();
+        assert_eq!(order, "MAG 1.0 = GAIL 1.0");
+        assert!(!held, "a tie for first place");
+        let (order, held) =
+            ranking(vec![(Algorithm::Mag, -0.7), (Algorithm::Sac, -0.9)], Better::Higher, 1).unwrap();
+        assert_eq!(order, "MAG -0.7 > SAC -0.9");
+        assert!(held);
+        let (_, held) =
+            ranking(vec![(Algorithm::Mag, 0.5), (Algorithm::Sac, 0.9)], Better::Higher, 1).unwrap();
+        assert!(!held);
+        assert!(ranking(vec![(Algorithm::Mag, 1.0)], Better::Lower, 2).is_none());
+    }
+}
