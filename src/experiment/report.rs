@@ -219,6 +219,22 @@ fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<
             )?;
         }
     }
+    // Section 4.3 on Table 2: "MAG needs to spend the most time training" (in that table SAC takes
+    // longer in every scene).
+    for s in r.scenes.iter().take(3) {
+        let ranked = ALGORITHMS
+            .iter()
+            .filter_map(|&a| mean_of(r.cell(a, s, long), |o| o.time_s.unwrap_or(f64::NAN)).map(|v| (a, v)))
+            .collect();
+        if let Some((order, held)) = ranking(ranked, Better::Higher, 1) {
+            writeln!(
+                w,
+                "- Paper: MAG takes the longest to train ({s}; the paper's own Table 2 has SAC longer). Here, in s: \
+                 {order}; the claim {}.",
+                verdict(held)
+            )?;
+        }
+    }
     // Table 2: MAG makes the fewest collision violations in scene 3 (PPO 4, SAC 4, GAIL 2, MAG 1).
     if let Some(s3) = r.scenes.get(2) {
         let ranked = ALGORITHMS
