@@ -53,10 +53,10 @@ fn outcomes(c: Option<&Cell>) -> &[Outcome] {
     c.map_or(&[], |c| c.outcomes.as_slice())
 }
 
-/// Mean over a cell's seeds of a per-run value, skipping non-finite ones (a run too short to
-/// finish an episode has no reward); none when nothing is left.
-fn mean_of(c: Option<&Cell>, f: impl Fn(&Outcome) -> f64) -> Option<f64> {
-    let v: Vec<f64> = of(outcomes(c), f).into_iter().filter(|v| v.is_finite()).collect();
+/// Mean over seeds of a per-run value, skipping non-finite ones (a run too short to finish an
+/// episode has no reward); none when nothing is left.
+fn mean_of(o: &[Outcome], f: impl Fn(&Outcome) -> f64) -> Option<f64> {
+    let v: Vec<f64> = of(o, f).into_iter().filter(|v| v.is_finite()).collect();
     (!v.is_empty()).then(|| mean_std(&v).0)
 }
 
@@ -163,12 +163,10 @@ pub fn write(out: &Path, suite: Suite, r: &Results, invocation_s: f64) -> anyhow
 
 fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<()> {
     writeln!(w, "## Which of the paper's claims held here\n")?;
-    let d =
-        |a: Algorithm, s: &str, steps: u64| mean_of(r.cell(a, s, steps), |o| o.test.tracking.mean_distance);
-    let expert_d = |s: &str| -> Option<f64> {
-        let o = r.expert(s);
-        (!o.is_empty()).then(|| mean_std(&of(o, |o| o.test.tracking.mean_distance)).0)
+    let d = |a: Algorithm, s: &str, steps: u64| {
+        mean_of(outcomes(r.cell(a, s, steps)), |o| o.test.tracking.mean_distance)
     };
+    let expert_d = |s: &str| mean_of(r.expert(s), |o| o.test.tracking.mean_distance);
     for s in r.scenes.iter().take(2) {
         if let (Some(m), Some(e)) = (d(Algorithm::Mag, s, long), expert_d(s)) {
             let ratio = m / e;
@@ -209,7 +207,7 @@ fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<
     if let Some(s) = r.scenes.first() {
         let ranked = ALGORITHMS
             .iter()
-            .filter_map(|&a| mean_of(r.cell(a, s, long), |o| o.reward.mean).map(|v| (a, v)))
+            .filter_map(|&a| mean_of(outcomes(r.cell(a, s, long)), |o| o.reward.mean).map(|v| (a, v)))
             .collect();
         if let Some((order, held)) = ranking(ranked, Better::Higher, 4) {
             writeln!(
@@ -224,7 +222,9 @@ fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<
     for s in r.scenes.iter().take(3) {
         let ranked = ALGORITHMS
             .iter()
-            .filter_map(|&a| mean_of(r.cell(a, s, long), |o| o.time_s.unwrap_or(f64::NAN)).map(|v| (a, v)))
+            .filter_map(|&a| {
+                mean_of(outcomes(r.cell(a, s, long)), |o| o.time_s.unwrap_or(f64::NAN)).map(|v| (a, v))
+            })
             .collect();
         if let Some((order, held)) = ranking(ranked, Better::Higher, 1) {
             writeln!(
@@ -240,7 +240,8 @@ fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<
         let ranked = ALGORITHMS
             .iter()
             .filter_map(|&a| {
-                mean_of(r.cell(a, s3, long), |o| f64::from(o.test.tracking.collisions)).map(|v| (a, v))
+                mean_of(outcomes(r.cell(a, s3, long)), |o| f64::from(o.test.tracking.collisions))
+                    .map(|v| (a, v))
             })
             .collect();
         if let Some((order, held)) = ranking(ranked, Better::Lower, 2) {
