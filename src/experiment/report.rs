@@ -253,11 +253,7 @@ fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<
         }
     }
     for s in r.scenes.iter().take(2) {
-        let var = |a: Algorithm| {
-            let o = outcomes(r.cell(a, s, long));
-            let v: Vec<f64> = of(o, |o| o.reward.var).into_iter().filter(|v| v.is_finite()).collect();
-            (!v.is_empty()).then(|| mean_std(&v).0)
-        };
+        let var = |a: Algorithm| mean_of(outcomes(r.cell(a, s, long)), |o| o.reward.var);
         if let (Some(m), Some(p), Some(q)) = (var(Algorithm::Mag), var(Algorithm::Ppo), var(Algorithm::Sac)) {
             let held = m < p && m < q;
             writeln!(
