@@ -1,6 +1,7 @@
 //! The distributed runtime end to end, with real processes on loopback: `mag train` finishes
 //! and its books balance; a killed actor or learner is started again and the run completes;
-//! garbage on the trajectory key is dropped and counted.
+//! garbage on the trajectory key is dropped and counted. And across hosts: README's router
+//! setup on three network namespaces.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -88,10 +89,10 @@ fn wait_for_updates(out: &Path, rows: usize, limit: Duration) {
     }
 }
 
-fn assert_balanced(s: &serde_json::Value) {
-    let a = &s["accounting"];
-    assert_eq!(a["balanced"], serde_json::json!(true), "books do not balance: {a:#}");
-    assert!(a["accounting"]["consumed"]["steps"].as_u64().unwrap() > 0, "{a:#}");
+/// `books`: the learner's accounting (`accounting.json`, or `accounting` in a run's summary).
+fn assert_balanced(books: &serde_json::Value) {
+    assert_eq!(books["balanced"], serde_json::json!(true), "books do not balance: {books:#}");
+    assert!(books["accounting"]["consumed"]["steps"].as_u64().unwrap() > 0, "{books:#}");
 }
 
 #[test]
@@ -106,7 +107,7 @@ fn mag_train_with_four_actors_finishes_with_a_growing_policy_and_balanced_books(
     // 2048-step buffers: at least 9 updates for 20 000 steps, one policy version each.
     assert!(s["policy_version"].as_u64().unwrap() >= 9, "{s:#}");
     assert!(s["evaluation"]["pooled"].is_object(), "{s:#}");
-    assert_balanced(&s);
+    assert_balanced(&s["accounting"]);
     // Every actor's own count of what it published equals what the learner booked.
     let mut published = 0;
     for i in 0..4 {
@@ -136,7 +137,7 @@ fn a_killed_actor_is_restarted_with_current_weights_and_the_books_still_balance(
     let s = summary(&out);
     assert_eq!(s["finished"], serde_json::json!(true));
     assert!(s["restarts"]["actors"].as_u64().unwrap() >= 1, "{s:#}");
-    assert_balanced(&s);
+    assert_balanced(&s["accounting"]);
     // The restarted actor fetched the current policy before acting: it did not start at 0.
     let log = std::fs::read_to_string(out.join("logs/actor-1.log")).unwrap();
     let versions: Vec<u64> = log
@@ -172,7 +173,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
     let last = *versions.last().unwrap();
     assert!(last >= 29, "60 000 steps in 2048-step buffers are 29 updates, the last version is {last}");
     assert_eq!(s["policy_version"].as_u64().unwrap(), last);
-    assert_balanced(&s);
+    assert_balanced(&s["accounting"]);
 }
 
 #[test]
@@ -229,7 +230,7 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_the_run_goes_on() {
     let undecodable: u64 = a["undecodable"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
     assert_eq!(undecodable, 5, "{a:#}");
     assert_eq!(a["invalid"]["non_finite"]["chunks"], serde_json::json!(1), "{a:#}");
-    assert_balanced(&s);
+    assert_balanced(&s["accounting"]);
 }
 
 #[test]
@@ -297,4 +298,140 @@ fn the_learner_waits_for_a_missing_discriminator_with_a_warning_and_goes_on_when
         serde_json::from_str(&std::fs::read_to_string(out.join("learner-summary.json")).unwrap()).unwrap();
     assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
     assert!(std::fs::read_to_string(out.join("metrics.csv")).unwrap().contains("gail_reward_mean"));
+}
+
+/// Three test hosts in network namespaces, linked as README's example: A (router, learner,
+/// discriminator) at 10.231.1.1 towards B (10.231.1.2) and at 10.231.2.1 towards C (10.231.2.2).
+/// Both ends of each veth pair live inside namespaces, so the machine's own network is not
+/// touched (no bridge, no firewall rule). Removed on drop, with everything started in them.
+struct Hosts {
+    names: [String; 3],
+    children: Vec<Child>,
+}
+
+impl Hosts {
+    /// `None` where namespaces cannot be made (not root, or no iproute2).
+    fn new() -> Option<Hosts> {
+        // SAFETY: geteuid(2) has no preconditions.
+        if unsafe { libc::geteuid() } != 0 {
+            return None;
+        }
+        let id = std::process::id();
+        let names = ["a", "b", "c"].map(|h| format!("mag-{id}-{h}"));
+        let ip = |args: &[&str]| Command::new("ip").args(args).status().is_ok_and(|s| s.success());
+        let hosts = Hosts { names, children: Vec::new() };
+        for n in &hosts.names {
+            if !ip(&["netns", "add", n]) {
+                return None;
+            }
+            assert!(ip(&["-n", n, "link", "set", "lo", "up"]));
+        }
+        for (peer, subnet) in [(1, 1), (2, 2)] {
+            let (a_end, p_end) = (format!("m{id}a{peer}"), format!("m{id}p{peer}"));
+            let (a, p) = (&hosts.names[0], &hosts.names[peer]);
+            assert!(ip(&[
+                "link", "add", &a_end, "netns", a, "type", "veth", "peer", "name", &p_end, "netns", p
+            ]));
+            for (ns, dev, host) in [(a, &a_end, 1), (p, &p_end, 2)] {
+                assert!(ip(&["-n", ns, "addr", "add", &format!("10.231.{subnet}.{host}/24"), "dev", dev]));
+                assert!(ip(&["-n", ns, "link", "set", dev, "up"]));
+            }
+        }
+        Some(hosts)
+    }
+
+    /// Starts `mag ARGS` on host `h` (0 = A), its output in `log`.
+    fn start(&mut self, h: usize, args: &[&str], log: &Path) -> u32 {
+        let out = std::fs::File::create(log).unwrap();
+        let child = Command::new("ip")
+            .args(["netns", "exec", &self.names[h], env!("CARGO_BIN_EXE_mag")])
+            .args(args)
+            .stdout(out.try_clone().unwrap())
+            .stderr(out)
+            .spawn()
+            .unwrap();
+        self.children.push(child);
+        self.children.len() as u32 - 1
+    }
+
+    /// Waits for process `i` to exit on its own; its log is in the panic message if it does not.
+    fn wait(&mut self, i: u32, limit: Duration, log: &Path) -> std::process::ExitStatus {
+        let t = Instant::now();
+        loop {
+            if let Some(s) = self.children[i as usize].try_wait().unwrap() {
+                return s;
+            }
+            let text = || std::fs::read_to_string(log).unwrap_or_default();
+            assert!(t.elapsed() < limit, "{} did not exit within {limit:?}:\n{}", log.display(), text());
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        for c in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+        for n in &self.names {
+            let _ = Command::new("ip").args(["netns", "del", n]).status();
+        }
+    }
+}
+
+#[test]
+fn a_run_across_three_hosts_through_a_router_finishes_with_balanced_books() {
+    let Some(mut hosts) = Hosts::new() else {
+        eprintln!("skipped: network namespaces need root and iproute2");
+        return;
+    };
+    let dir = scratch("hosts");
+    let cfg = config(&dir, 10_000);
+    let cfg = cfg.to_str().unwrap();
+    let out = dir.join("run");
+    let o = out.to_str().unwrap();
+    std::fs::create_dir_all(&out).unwrap();
+    let demo = Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args(["demo", "--scene", "scene1", "--episodes", "4", "--seed", "7", "--out"])
+        .arg(out.join("expert.magdemo"))
+        .output()
+        .unwrap();
+    assert!(demo.status.success(), "{}", String::from_utf8_lossy(&demo.stderr));
+    let log = |name: &str| dir.join(format!("{name}.log"));
+    let run = ["--run", "hosts", "--config", cfg];
+    hosts.start(0, &["router", "--listen", "tcp/0.0.0.0:7447"], &log("router"));
+    let router = "tcp/10.231.1.1:7447";
+    let learner =
+        hosts.start(0, &[&["learner", "--out", o, "--connect", router][..], &run].concat(), &log("learner"));
+    hosts.start(0, &[&["discriminator", "--out", o, "--connect", router][..], &run].concat(), &log("disc"));
+    let mut actors = Vec::new();
+    for (h, endpoint) in [(1, router), (2, "tcp/10.231.2.1:7447")] {
+        let report = dir.join(format!("actor-{h}.json"));
+        let id = (h - 1).to_string();
+        let args =
+            [&["actor", "--id", &id, "--connect", endpoint, "--report", report.to_str().unwrap()][..], &run];
+        let actor_log = log(&format!("actor-{h}"));
+        actors.push((hosts.start(h, &args.concat(), &actor_log), report, actor_log));
+    }
+    assert!(hosts.wait(learner, Duration::from_secs(180), &log("learner")).success());
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("learner-summary.json")).unwrap()).unwrap();
+    assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
+    assert!(
+        s["env_steps"].as_u64().unwrap() >= 10_000 && s["policy_version"].as_u64().unwrap() >= 4,
+        "{s:#}"
+    );
+    let books: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("accounting.json")).unwrap()).unwrap();
+    assert_balanced(&books);
+    // Both hosts' actors took part, and what they say they published is what the learner booked.
+    let mut published = 0;
+    for (i, report, actor_log) in actors {
+        assert!(hosts.wait(i, Duration::from_secs(30), &actor_log).success());
+        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        assert!(r["published_steps"].as_u64().unwrap() > 0, "{r:#}");
+        published += r["published_steps"].as_u64().unwrap();
+    }
+    assert_eq!(published, books["accounting"]["published"]["steps"].as_u64().unwrap(), "{books:#}");
 }

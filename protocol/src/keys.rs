@@ -7,7 +7,7 @@
 //! | `mag/<run>/policy` | policy updates broadcast by the learner |
 //! | `mag/<run>/policy/latest` | queryable: the learner's current policy |
 //! | `mag/<run>/disc/score` | queryable: the discriminator scores a batch of steps |
-//! | `mag/<run>/metrics/<role>/<id>` | metrics as JSON, one key per process |
+//! | `mag/<run>/metrics/<role>/<id>` | metrics as JSON, one key per process (the learner has two: `learner/0` its ingest and books, `learner/1` its training) |
 //! | `mag/<run>/member/<role>/<id>/<incarnation>` | liveliness token of a process |
 //! | `mag/<run>/control` | control messages (stop) |
 

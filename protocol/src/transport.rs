@@ -51,8 +51,9 @@ impl Mode {
 pub struct TransportConfig {
     /// Default peer.
     pub mode: Mode,
-    /// Endpoints to listen on, such as `tcp/127.0.0.1:7447`. Default none (a peer then listens
-    /// on a free loopback port).
+    /// Endpoints to listen on, such as `tcp/127.0.0.1:7447`. Default none: a peer then listens
+    /// on a free port, on loopback if every endpoint in `connect` is on loopback (a run on one
+    /// machine) and on every IPv4 interface otherwise (why: `default_peer_listen`).
     pub listen: Vec<String>,
     /// Endpoints to connect to. Default none.
     pub connect: Vec<String>,
@@ -109,7 +110,7 @@ pub fn zenoh_config(cfg: &TransportConfig) -> Result<zenoh::Config, TransportErr
     c.insert_json5("scouting/multicast/enabled", if cfg.multicast_scouting { "true" } else { "false" })
         .map_err(err)?;
     let listen = if cfg.listen.is_empty() && cfg.mode == Mode::Peer && cfg.config_file.is_none() {
-        vec!["tcp/127.0.0.1:0".to_owned()]
+        vec![default_peer_listen(&cfg.connect).to_owned()]
     } else {
         cfg.listen.clone()
     };
@@ -125,6 +126,26 @@ pub fn zenoh_config(cfg: &TransportConfig) -> Result<zenoh::Config, TransportErr
         c.insert_json5("connect/timeout_ms", "-1").map_err(err)?;
     }
     Ok(c)
+}
+
+/// Where a peer listens when told nothing. Peers learn each other's listening addresses by
+/// gossip and then link directly; a peer on another host that learns only a loopback address
+/// cannot, and the router (zenoh 1.10, `peer_to_peer` routing) then does not relay between the
+/// two either: across network namespaces, actors connected this way waited for a policy forever.
+/// So a peer that connects to anything off this machine listens on every IPv4 interface.
+fn default_peer_listen(connect: &[String]) -> &'static str {
+    if connect.iter().all(|e| is_loopback_endpoint(e)) { "tcp/127.0.0.1:0" } else { "tcp/0.0.0.0:0" }
+}
+
+/// Whether a Zenoh endpoint (`proto/host:port`, optionally followed by `?metadata` or
+/// `#config`) names this machine's loopback; a name other than `localhost` counts as remote.
+fn is_loopback_endpoint(endpoint: &str) -> bool {
+    let address = endpoint.split_once('/').map_or(endpoint, |(_, a)| a);
+    let address = address.split(['?', '#']).next().unwrap_or(address);
+    let host = address.rsplit_once(':').map_or(address, |(h, _)| h);
+    let host = host.trim_start_matches('[').trim_end_matches(']');
+    host.eq_ignore_ascii_case("localhost")
+        || host.parse::<std::net::IpAddr>().is_ok_and(|ip| ip.is_loopback())
 }
 
 fn serde_json_list(v: &[String]) -> String {

@@ -143,3 +143,29 @@ fn transport_configs_become_zenoh_configs_and_bad_files_are_named() {
     let bad = TransportConfig { connect: vec!["nonsense".into()], ..Default::default() };
     assert!(transport::zenoh_config(&bad).is_err());
 }
+
+#[test]
+fn a_peer_that_connects_off_this_machine_listens_where_other_hosts_can_reach_it() {
+    let listen = |connect: &[&str]| {
+        let c = TransportConfig {
+            connect: connect.iter().map(|e| e.to_string()).collect(),
+            ..Default::default()
+        };
+        transport::zenoh_config(&c).unwrap().get_json("listen/endpoints").unwrap()
+    };
+    for local in [&[][..], &["tcp/127.0.0.1:7447"], &["tcp/localhost:7447", "tcp/[::1]:7447#iface=lo"]] {
+        assert!(listen(local).contains("tcp/127.0.0.1:0"), "{local:?}: {}", listen(local));
+    }
+    for remote in
+        [&["tcp/10.0.0.1:7447"][..], &["tcp/127.0.0.1:7447", "tcp/router:7447"], &["tls/[fd00::1]:7447"]]
+    {
+        assert!(listen(remote).contains("tcp/0.0.0.0:0"), "{remote:?}: {}", listen(remote));
+    }
+    let explicit = TransportConfig {
+        connect: vec!["tcp/10.0.0.1:7447".into()],
+        listen: vec!["tcp/10.0.0.2:7000".into()],
+        ..Default::default()
+    };
+    let got = transport::zenoh_config(&explicit).unwrap().get_json("listen/endpoints").unwrap();
+    assert!(got.contains("tcp/10.0.0.2:7000") && !got.contains("0.0.0.0"), "{got}");
+}
