@@ -310,20 +310,21 @@ struct Hosts {
 }
 
 impl Hosts {
-    /// `None` where namespaces cannot be made (not root, or no iproute2).
+    /// `None` where namespaces cannot be made: not root, or no iproute2. Past that, any failure
+    /// to make them is a test failure, not a skip.
     fn new() -> Option<Hosts> {
+        static MADE: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
         // SAFETY: geteuid(2) has no preconditions.
-        if unsafe { libc::geteuid() } != 0 {
+        if unsafe { libc::geteuid() } != 0 || Command::new("ip").arg("-V").output().is_err() {
             return None;
         }
-        let id = std::process::id();
+        // Unique per test in this process, since the tests run in parallel threads.
+        let id = format!("{}{}", std::process::id(), MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed));
         let names = ["a", "b", "c"].map(|h| format!("mag-{id}-{h}"));
         let ip = |args: &[&str]| Command::new("ip").args(args).status().is_ok_and(|s| s.success());
         let hosts = Hosts { names, children: Vec::new() };
         for n in &hosts.names {
-            if !ip(&["netns", "add", n]) {
-                return None;
-            }
+            assert!(ip(&["netns", "add", n]), "ip netns add {n} failed");
             assert!(ip(&["-n", n, "link", "set", "lo", "up"]));
         }
         for (peer, subnet) in [(1, 1), (2, 2)] {
@@ -354,6 +355,13 @@ impl Hosts {
         self.children.len() as u32 - 1
     }
 
+    /// Kills process `i` (SIGKILL) and reaps it.
+    fn kill(&mut self, i: u32) {
+        let c = &mut self.children[i as usize];
+        c.kill().unwrap();
+        c.wait().unwrap();
+    }
+
     /// Waits for process `i` to exit on its own; its log is in the panic message if it does not.
     fn wait(&mut self, i: u32, limit: Duration, log: &Path) -> std::process::ExitStatus {
         let t = Instant::now();
@@ -380,14 +388,23 @@ impl Drop for Hosts {
     }
 }
 
-#[test]
-fn a_run_across_three_hosts_through_a_router_finishes_with_balanced_books() {
+/// README's router setup on three hosts: router, learner and discriminator on A, one actor on
+/// each of B and C, every process but the router with `extra` flags. `fault` gets the hosts (the
+/// router is process 0) and the log folder once the learner has made two updates. Asserts that
+/// the learner finishes with balanced books and that both actors took part and exited on their
+/// own; `None` if it skipped.
+fn run_on_three_hosts(
+    name: &str,
+    steps: u64,
+    extra: &[&str],
+    fault: impl FnOnce(&mut Hosts, &Path),
+) -> Option<HostRun> {
     let Some(mut hosts) = Hosts::new() else {
         eprintln!("skipped: network namespaces need root and iproute2");
-        return;
+        return None;
     };
-    let dir = scratch("hosts");
-    let cfg = config(&dir, 10_000);
+    let dir = scratch(name);
+    let cfg = config(&dir, steps);
     let cfg = cfg.to_str().unwrap();
     let out = dir.join("run");
     let o = out.to_str().unwrap();
@@ -399,8 +416,8 @@ fn a_run_across_three_hosts_through_a_router_finishes_with_balanced_books() {
         .unwrap();
     assert!(demo.status.success(), "{}", String::from_utf8_lossy(&demo.stderr));
     let log = |name: &str| dir.join(format!("{name}.log"));
-    let run = ["--run", "hosts", "--config", cfg];
-    hosts.start(0, &["router", "--listen", "tcp/0.0.0.0:7447"], &log("router"));
+    let run = [&["--run", name, "--config", cfg][..], extra].concat();
+    hosts.start(0, &ROUTER, &log("router"));
     let router = "tcp/10.231.1.1:7447";
     let learner =
         hosts.start(0, &[&["learner", "--out", o, "--connect", router][..], &run].concat(), &log("learner"));
@@ -414,18 +431,20 @@ fn a_run_across_three_hosts_through_a_router_finishes_with_balanced_books() {
         let actor_log = log(&format!("actor-{h}"));
         actors.push((hosts.start(h, &args.concat(), &actor_log), report, actor_log));
     }
+    wait_for_updates(&out, 2, Duration::from_secs(120));
+    fault(&mut hosts, &dir);
     assert!(hosts.wait(learner, Duration::from_secs(180), &log("learner")).success());
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("learner-summary.json")).unwrap()).unwrap();
     assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
+    let updates = steps / 2048;
     assert!(
-        s["env_steps"].as_u64().unwrap() >= 10_000 && s["policy_version"].as_u64().unwrap() >= 4,
+        s["env_steps"].as_u64().unwrap() >= steps && s["policy_version"].as_u64().unwrap() >= updates,
         "{s:#}"
     );
     let books: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("accounting.json")).unwrap()).unwrap();
     assert_balanced(&books);
-    // Both hosts' actors took part, and what they say they published is what the learner booked.
     let mut published = 0;
     for (i, report, actor_log) in actors {
         assert!(hosts.wait(i, Duration::from_secs(30), &actor_log).success());
@@ -433,5 +452,43 @@ fn a_run_across_three_hosts_through_a_router_finishes_with_balanced_books() {
         assert!(r["published_steps"].as_u64().unwrap() > 0, "{r:#}");
         published += r["published_steps"].as_u64().unwrap();
     }
-    assert_eq!(published, books["accounting"]["published"]["steps"].as_u64().unwrap(), "{books:#}");
+    Some(HostRun { dir, published, books })
+}
+
+/// What a run on three hosts leaves: its log folder, the steps its actors say they published,
+/// and the learner's books (`accounting.json`).
+struct HostRun {
+    dir: PathBuf,
+    published: u64,
+    books: serde_json::Value,
+}
+
+/// `mag router` as README's host A runs it.
+const ROUTER: [&str; 3] = ["router", "--listen", "tcp/0.0.0.0:7447"];
+
+#[test]
+fn a_run_across_three_hosts_through_a_router_finishes_with_balanced_books() {
+    if let Some(r) = run_on_three_hosts("hosts", 10_000, &[], |_, _| {}) {
+        // What the actors say they published is what the learner booked.
+        let booked = r.books["accounting"]["published"]["steps"].as_u64().unwrap();
+        assert_eq!(r.published, booked, "{:#}", r.books);
+    }
+}
+
+#[test]
+fn a_router_killed_and_restarted_mid_run_stops_no_process_and_the_books_balance() {
+    for mode in ["peer", "client"] {
+        let run = run_on_three_hosts(&format!("router-{mode}"), 30_000, &["--mode", mode], |hosts, dir| {
+            hosts.kill(0);
+            std::thread::sleep(Duration::from_secs(2));
+            hosts.start(0, &ROUTER, &dir.join("router-again.log"));
+        });
+        // Clients talk only through the router: they lost it and came back to the same learner.
+        // Not asserted here: that the actors' own count equals the learner's (it did not, once in
+        // some twenty runs; README, Across hosts).
+        if let (Some(r), "client") = (run, mode) {
+            let log = std::fs::read_to_string(r.dir.join("learner.log")).unwrap();
+            assert!(log.matches("joined: actor 1").count() >= 2, "actor 1 did not come back:\n{log}");
+        }
+    }
 }
