@@ -485,7 +485,7 @@ fn a_router_killed_and_restarted_mid_run_stops_no_process_and_the_books_balance(
         });
         // Clients talk only through the router: they lost it and came back to the same learner.
         // Not asserted here: that the actors' own count equals the learner's (it did not, once in
-        // some twenty runs; README, Across hosts).
+        // 35 runs; README, Across hosts).
         if let (Some(r), "client") = (run, mode) {
             let log = std::fs::read_to_string(r.dir.join("learner.log")).unwrap();
             assert!(log.matches("joined: actor 1").count() >= 2, "actor 1 did not come back:\n{log}");
