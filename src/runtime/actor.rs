@@ -262,6 +262,14 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
                         // lets it see us and send credit again.
                         streams[i].until_seq = streams[i].seq + 1;
                     }
+                    // A learner that has stopped grants no more credit: without this an actor
+                    // waited 3 s per stream and sent chunks that trailed everyone's leaving.
+                    r = control.recv() => {
+                        if let Ok(Control::Stop { reason }) = r?.message {
+                            stop_reason = Some(reason);
+                            break 'run;
+                        }
+                    }
                     _ = shutdown.changed() => break 'run,
                 }
             }
