@@ -55,8 +55,14 @@ fn finish(child: Child, limit: Duration) -> String {
     text
 }
 
+/// A JSON file a process wrote (summaries, books, actor reports); its path in the panic if not.
+fn json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
 fn summary(out: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+    json(&out.join("summary.json"))
 }
 
 /// The pid of the process whose command line has all of `parts`.
@@ -111,11 +117,7 @@ fn mag_train_with_four_actors_finishes_with_a_growing_policy_and_balanced_books(
     // Every actor's own count of what it published equals what the learner booked.
     let mut published = 0;
     for i in 0..4 {
-        let r: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(out.join(format!("actors/actor-{i}.json"))).unwrap(),
-        )
-        .unwrap();
-        published += r["published_steps"].as_u64().unwrap();
+        published += json(&out.join(format!("actors/actor-{i}.json")))["published_steps"].as_u64().unwrap();
     }
     assert_eq!(published, s["accounting"]["accounting"]["published"]["steps"].as_u64().unwrap(), "{log}");
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
@@ -294,8 +296,7 @@ fn the_learner_waits_for_a_missing_discriminator_with_a_warning_and_goes_on_when
         }
         let _ = p.kill();
     }
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("learner-summary.json")).unwrap()).unwrap();
+    let s = json(&out.join("learner-summary.json"));
     assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
     assert!(std::fs::read_to_string(out.join("metrics.csv")).unwrap().contains("gail_reward_mean"));
 }
@@ -434,21 +435,19 @@ fn run_on_three_hosts(
     wait_for_updates(&out, 2, Duration::from_secs(120));
     fault(&mut hosts, &dir);
     assert!(hosts.wait(learner, Duration::from_secs(180), &log("learner")).success());
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("learner-summary.json")).unwrap()).unwrap();
+    let s = json(&out.join("learner-summary.json"));
     assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
     let updates = steps / 2048;
     assert!(
         s["env_steps"].as_u64().unwrap() >= steps && s["policy_version"].as_u64().unwrap() >= updates,
         "{s:#}"
     );
-    let books: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("accounting.json")).unwrap()).unwrap();
+    let books = json(&out.join("accounting.json"));
     assert_balanced(&books);
     let mut published = 0;
     for (i, report, actor_log) in actors {
         assert!(hosts.wait(i, Duration::from_secs(30), &actor_log).success());
-        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+        let r = json(&report);
         assert!(r["published_steps"].as_u64().unwrap() > 0, "{r:#}");
         published += r["published_steps"].as_u64().unwrap();
     }
