@@ -1,15 +1,15 @@
 //! `mag bench learner`: the cost of the learners' updates and of the discriminator's scoring
-//! and training at the issues' sizes, and peak memory.
+//! and training at the sizes of the shipped configs, and peak memory.
 
 use std::time::Instant;
 
 use mag_discriminator::config::GailConfig;
-use mag_discriminator::expert::ExpertSet;
 use mag_discriminator::gail::Discriminator;
 use mag_learner::config::{NetConfig, PpoConfig, SacConfig};
 use mag_learner::ppo::{Ppo, Signal};
 use mag_learner::sac::Sac;
 use mag_learner::segment::Segment;
+use mag_protocol::expert::ExpertSet;
 use mag_protocol::message::TRUNCATED;
 use mag_protocol::snapshot::Activation;
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
@@ -117,26 +117,39 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
         anyhow::ensure!(st.steps == 96, "expected 96 discriminator steps, did {}", st.steps);
     }
     println!("bench learner: burn 0.22.1 Flex, one thread, {repeats} repeats, medians");
-    println!(
-        "  PPO update, buffer 2048, minibatch 64, 3 epochs, 2 x 128, two value heads: {:>8.3} s (target <= 0.3)",
-        median(ppo_times)
-    );
-    println!(
-        "  SAC, batch 128, 2 x 256, twin Q + targets + actor + temperature:        {:>8.0} updates/s (target >= 200)",
-        median(sac_rates)
-    );
-    println!(
-        "  GAIL scoring of 2048 steps, 2 x 128 on observation + action:             {:>8.2} ms (target <= 5)",
-        median(score_times) * 1e3
-    );
-    println!(
-        "  GAIL training pass, 96 steps of 64 policy + 64 expert, gradient penalty:  {:>8.3} s (target <= 0.2)",
-        median(train_times)
-    );
+    let mut t = crate::table::new(&["measure", "median", "unit", "target"]);
+    t.add_row(vec![
+        "PPO update, buffer 2048, minibatch 64, 3 epochs, 2 x 128, two value heads".to_string(),
+        format!("{:.3}", median(ppo_times)),
+        "s".into(),
+        "<= 0.3".into(),
+    ]);
+    t.add_row(vec![
+        "SAC, batch 128, 2 x 256, twin Q + targets + actor + temperature".to_string(),
+        format!("{:.0}", median(sac_rates)),
+        "updates/s".into(),
+        ">= 200".into(),
+    ]);
+    t.add_row(vec![
+        "GAIL scoring of 2048 steps, 2 x 128 on observation + action".to_string(),
+        format!("{:.2}", median(score_times) * 1e3),
+        "ms".into(),
+        "<= 5".into(),
+    ]);
+    t.add_row(vec![
+        "GAIL training pass, 96 steps of 64 policy + 64 expert, gradient penalty".to_string(),
+        format!("{:.3}", median(train_times)),
+        "s".into(),
+        "<= 0.2".into(),
+    ]);
     if let Some(mb) = peak_rss_mb() {
-        println!(
-            "  peak resident memory of this process:                                   {mb:>8.0} MB (target < 200)"
-        );
+        t.add_row(vec![
+            "peak resident memory of this process".to_string(),
+            format!("{mb:.0}"),
+            "MB".into(),
+            "< 200".into(),
+        ]);
     }
+    println!("{t}");
     Ok(())
 }

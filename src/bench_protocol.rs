@@ -1,4 +1,5 @@
-//! `mag bench protocol`: the forward pass, the codec and the Zenoh transport on loopback.
+//! `mag bench protocol`: the Zenoh transport on loopback, throughput and policy-update latency.
+//! The forward pass and the codec are micro-benchmarks of their own (`protocol/benches/`).
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -7,7 +8,7 @@ use mag_protocol::codec::{self, DEFAULT_LIMIT};
 use mag_protocol::floats::Floats;
 use mag_protocol::keys::RunKeys;
 use mag_protocol::message::{PolicyUpdate, TrajectoryChunk};
-use mag_protocol::snapshot::{Activation, Head, PolicySnapshot, Scratch};
+use mag_protocol::snapshot::{Activation, Head, PolicySnapshot};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use mag_protocol::transport::{self, Publisher, Subscriber, TransportConfig};
 use rand::{Rng, SeedableRng};
@@ -66,52 +67,6 @@ fn chunk(steps: usize, seq: u64) -> TrajectoryChunk {
 
 pub fn run(repeats: usize) -> anyhow::Result<()> {
     anyhow::ensure!(repeats > 0, "--repeats must be at least 1");
-    let policy = policy_2x128(1);
-    let obs: Vec<f32> = (0..4096 * AUV_OBS_DIM).map(|i| ((i as f32) * 0.37).sin()).collect();
-    let mut scratch = Scratch::default();
-    let mut out = vec![0.0f32; 4096 * AUV_ACT_DIM];
-
-    let calls = 100_000;
-    let single: Vec<f64> = (0..repeats)
-        .map(|_| {
-            let t0 = Instant::now();
-            for i in 0..calls {
-                let o = &obs[(i % 4096) * AUV_OBS_DIM..(i % 4096 + 1) * AUV_OBS_DIM];
-                policy.mean_action(o, &mut out[..AUV_ACT_DIM], &mut scratch);
-            }
-            t0.elapsed().as_secs_f64() * 1e6 / calls as f64
-        })
-        .collect();
-    let batched: Vec<f64> = (0..repeats)
-        .map(|_| {
-            let t0 = Instant::now();
-            for _ in 0..50 {
-                policy.mean_actions(&obs, &mut out, &mut scratch);
-            }
-            50.0 * 4096.0 / t0.elapsed().as_secs_f64()
-        })
-        .collect();
-    println!("forward pass, 2 x 128 tanh, {AUV_OBS_DIM} -> {AUV_ACT_DIM}, one thread:");
-    println!("  one observation   median {:>10.3} us per call", median(single));
-    println!("  batches of 4096   median {:>10.0} observations/s", median(batched));
-
-    let c = chunk(2048, 0);
-    let size = codec::encode(&c)?.len();
-    let codec_rates: Vec<f64> = (0..repeats)
-        .map(|_| {
-            let n = 200;
-            let t0 = Instant::now();
-            for _ in 0..n {
-                let bytes = codec::encode(&c).expect("encodes");
-                let back: TrajectoryChunk = codec::decode(&bytes).expect("decodes");
-                std::hint::black_box(back);
-            }
-            (n * size) as f64 / t0.elapsed().as_secs_f64()
-        })
-        .collect();
-    println!("codec, 2048-step trajectory chunk ({size} bytes), encode + decode:");
-    println!("  median {:>10.2} GB/s", median(codec_rates) / 1e9);
-
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     rt.block_on(loopback(repeats))
 }
@@ -156,8 +111,7 @@ async fn loopback(repeats: usize) -> anyhow::Result<()> {
         sending.await??;
         rates.push((chunks * steps as u64) as f64 / t0.elapsed().as_secs_f64());
     }
-    println!("loopback, one publisher to one subscriber, chunks of {steps} transitions (decoded):");
-    println!("  median {:>10.0} transitions/s", median(rates));
+    let throughput = median(rates);
 
     // Latency: a policy update to 8 subscribers, each in its own session.
     let mut sessions = Vec::new();
@@ -199,13 +153,21 @@ async fn loopback(repeats: usize) -> anyhow::Result<()> {
     for h in handles {
         latencies.extend(h.await??);
     }
-    println!("policy update ({size} bytes) to 8 subscribers on loopback, {updates} updates:");
-    println!(
-        "  latency p50 {:.3} ms, p99 {:.3} ms, max {:.3} ms",
-        percentile(&mut latencies, 0.5),
-        percentile(&mut latencies, 0.99),
-        percentile(&mut latencies, 1.0)
-    );
+    println!("bench protocol: Zenoh on loopback, {repeats} repeats");
+    let mut t = crate::table::new(&["measure", "value", "unit"]);
+    t.add_row(vec![
+        format!("one publisher to one subscriber, chunks of {steps} transitions (decoded), median"),
+        format!("{throughput:.0}"),
+        "transitions/s".into(),
+    ]);
+    for (name, p) in [("p50", 0.5), ("p99", 0.99), ("max", 1.0)] {
+        t.add_row(vec![
+            format!("policy update ({size} bytes) to 8 subscribers, {updates} updates, latency {name}"),
+            format!("{:.3}", percentile(&mut latencies, p)),
+            "ms".into(),
+        ]);
+    }
+    println!("{t}");
     for s in sessions {
         transport::close(s, Duration::from_secs(5)).await?;
     }

@@ -4,13 +4,9 @@
 use std::path::Path;
 use std::process::Command;
 
-fn train(
-    config: &str,
-    steps: u64,
-    actors: u32,
-    sample_only: bool,
-    out: &Path,
-) -> anyhow::Result<serde_json::Value> {
+use crate::summary::RunSummary;
+
+fn train(config: &str, steps: u64, actors: u32, sample_only: bool, out: &Path) -> anyhow::Result<RunSummary> {
     let _ = std::fs::remove_dir_all(out);
     let exe = std::env::current_exe()?;
     let mut cmd = Command::new(exe);
@@ -22,7 +18,7 @@ fn train(
     }
     let o = cmd.output()?;
     anyhow::ensure!(o.status.success(), "mag train failed: {}", String::from_utf8_lossy(&o.stderr));
-    Ok(serde_json::from_str(&std::fs::read_to_string(out.join("summary.json"))?)?)
+    Ok(mag_protocol::run_dir::read_json(&mag_protocol::run_dir::RunDir::new(out).summary())?)
 }
 
 pub fn run(steps: u64, out: &Path) -> anyhow::Result<()> {
@@ -32,24 +28,27 @@ pub fn run(steps: u64, out: &Path) -> anyhow::Result<()> {
     let gail = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs/gail-scene1.toml");
     let mag = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs/mag-scene1.toml");
     println!("bench runtime: scene 1, {steps} env steps per run, mag train on loopback, 2 cores");
-    println!("  {:<8} {:>22} {:>22}", "actors", "sampling only (steps/s)", "PPO training (steps/s)");
+    let mut sampling = crate::table::new(&["actors", "sampling only (sps)", "PPO training (sps)"]);
     for actors in [1u32, 2, 4, 8] {
         let s = train(ppo, steps, actors, true, &out.join(format!("sample-{actors}")))?;
         let t = train(ppo, steps, actors, false, &out.join(format!("ppo-{actors}")))?;
-        println!(
-            "  {actors:<8} {:>22.0} {:>22.0}",
-            s["steps_per_s"].as_f64().unwrap_or(f64::NAN),
-            t["steps_per_s"].as_f64().unwrap_or(f64::NAN)
-        );
+        sampling.add_row(vec![
+            actors.to_string(),
+            format!("{:.0}", s.training.sps),
+            format!("{:.0}", t.training.sps),
+        ]);
     }
-    println!("  {:<26} {:>8} {:>14} {:>14}", "algorithm", "actors", "learner wall s", "run wall s");
+    println!("{sampling}");
+    let mut runs = crate::table::new(&["algorithm", "actors", "learner wall_time_s", "run_wall_time_s"]);
     for (name, config, actors) in [("PPO", ppo, 1u32), ("GAIL", gail, 1), ("MAG", mag, 8)] {
         let s = train(config, steps, actors, false, &out.join(format!("{name}-100k")))?;
-        println!(
-            "  {name:<26} {actors:>8} {:>14.1} {:>14.1}",
-            s["wall_time_s"].as_f64().unwrap_or(f64::NAN),
-            s["run_wall_time_s"].as_f64().unwrap_or(f64::NAN)
-        );
+        runs.add_row(vec![
+            name.to_string(),
+            actors.to_string(),
+            format!("{:.1}", s.training.wall_time_s),
+            format!("{:.1}", s.runtime.as_ref().map_or(f64::NAN, |r| r.run_wall_time_s)),
+        ]);
     }
+    println!("{runs}");
     Ok(())
 }

@@ -61,3 +61,48 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
     );
     Ok(())
 }
+
+/// The run's expert data: its demonstration files, or expert episodes recorded into the run
+/// folder (once; a resumed run reads the same file).
+pub fn expert_set(
+    cfg: &crate::run_config::RunConfig,
+    scene: &Scene,
+    run_dir: &mag_protocol::run_dir::RunDir,
+) -> anyhow::Result<mag_protocol::expert::ExpertSet> {
+    let mut paths = cfg.demos.clone();
+    if paths.is_empty() {
+        let path = run_dir.demonstrations();
+        if !path.exists() {
+            record_demonstrations(cfg, scene, &path)?;
+        }
+        paths.push(path);
+    }
+    let (od, ad) = (mag_protocol::spaces::AUV_OBS_DIM, mag_protocol::spaces::AUV_ACT_DIM);
+    Ok(mag_protocol::expert::ExpertSet::load(&paths, od, ad, scene.config_hash())?)
+}
+
+/// Records the run's `demo_episodes` expert episodes (`demo_mode`, `demo_noise`, seeded from
+/// the run seed) into `path`, written whole or not at all.
+pub fn record_demonstrations(
+    cfg: &crate::run_config::RunConfig,
+    scene: &Scene,
+    path: &std::path::Path,
+) -> anyhow::Result<()> {
+    let sc = scene.auv().context("demonstrations are recorded in AUV scenes")?;
+    let mut expert = mag_actor::expert::Expert::new(sc);
+    let rec = Recording {
+        episodes: cfg.demo_episodes,
+        seed: mag_protocol::seeds::demonstrations(cfg.seed),
+        mode: cfg.demo_mode.env_mode(sc),
+        noise: cfg.demo_noise,
+    };
+    let demos = record(sc, scene.config_hash(), &mut expert, rec)?;
+    demos.write(path)?;
+    tracing::info!(
+        "recorded {} expert steps ({} episodes) into {}",
+        demos.len(),
+        cfg.demo_episodes,
+        path.display()
+    );
+    Ok(())
+}

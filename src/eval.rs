@@ -1,6 +1,5 @@
 //! `mag eval`: the paper's Monte Carlo tracking test.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
@@ -9,7 +8,7 @@ use mag_actor::eval::{EvalReport, EvalSettings, Trace, evaluate};
 use mag_actor::policy::Policy;
 use mag_actor::scene::Scene;
 
-use crate::experiment::results::{TRACE_HEADER, write_csv, write_trace_fields};
+use crate::experiment::results::{TRACE_COLUMNS, trace_fields};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
@@ -89,32 +88,33 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
 /// 0 as in the report), then what the vehicle did in the step and what the shadow policy would
 /// have done (empty fields for traces evaluated without one).
 fn write_steps(path: &Path, traces: &[Trace]) -> anyhow::Result<()> {
-    let header = format!(
-        "episode,{TRACE_HEADER},heading_deg,surge,throttle,steering,wall,collision,shadow_throttle,shadow_steering"
-    );
-    write_csv(path, &header, |w| {
-        for (e, t) in traces.iter().enumerate() {
-            for i in 0..t.distance.len() {
-                write!(w, "{e},")?;
-                write_trace_fields(w, t, i)?;
-                write!(
-                    w,
-                    ",{},{},{},{},{},{},",
-                    t.heading[i].to_degrees(),
-                    t.surge[i],
-                    t.actions[i][0],
-                    t.actions[i][1],
-                    u8::from(t.wall[i]),
-                    u8::from(t.collision[i]),
-                )?;
-                match t.shadow.get(i) {
-                    Some([throttle, steering]) => writeln!(w, "{throttle},{steering}")?,
-                    None => writeln!(w, ",")?,
-                }
-            }
+    let err = || format!("writing {}", path.display());
+    let mut w = csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
+    let extra = ["heading_deg", "surge", "throttle", "steering", "wall", "collision"];
+    let header: Vec<&str> = std::iter::once("episode")
+        .chain(TRACE_COLUMNS)
+        .chain(extra)
+        .chain(["shadow_throttle", "shadow_steering"])
+        .collect();
+    w.write_record(&header).with_context(err)?;
+    for (e, t) in traces.iter().enumerate() {
+        for i in 0..t.distance.len() {
+            let shadow = t.shadow.get(i).map(|s| [s[0].to_string(), s[1].to_string()]).unwrap_or_default();
+            let row = std::iter::once(e.to_string())
+                .chain(trace_fields(t, i))
+                .chain([
+                    t.heading[i].to_degrees().to_string(),
+                    t.surge[i].to_string(),
+                    t.actions[i][0].to_string(),
+                    t.actions[i][1].to_string(),
+                    u8::from(t.wall[i]).to_string(),
+                    u8::from(t.collision[i]).to_string(),
+                ])
+                .chain(shadow);
+            w.write_record(row).with_context(err)?;
         }
-        Ok(())
-    })
+    }
+    w.flush().with_context(err)
 }
 
 fn print_report(r: &EvalReport) {
@@ -122,23 +122,20 @@ fn print_report(r: &EvalReport) {
         "scene {} | policy {} | {} episodes x {} steps | seed {}",
         r.scene, r.policy, r.episodes, r.steps_per_episode, r.seed
     );
-    println!(
-        "{:>4} {:>9} {:>9} {:>6} {:>8} {:>9} {:>9}",
-        "ep", "d (m)", "Var_d", "CV", "<=eps", "capture@", "return"
-    );
+    let mut table = crate::table::new(&["ep", "d (m)", "Var_d", "CV", "<=eps", "capture@", "return"]);
     for (i, e) in r.per_episode.iter().enumerate() {
         let cap = e.first_capture_step.map_or("-".to_string(), |s| s.to_string());
-        println!(
-            "{:>4} {:>9.4} {:>9.4} {:>6} {:>8.3} {:>9} {:>9.4}",
-            i,
-            e.tracking.mean_distance,
-            e.tracking.var_distance,
-            e.tracking.collisions,
-            e.tracking.within_epsilon,
+        table.add_row(vec![
+            i.to_string(),
+            format!("{:.4}", e.tracking.mean_distance),
+            format!("{:.4}", e.tracking.var_distance),
+            e.tracking.collisions.to_string(),
+            format!("{:.3}", e.tracking.within_epsilon),
             cap,
-            e.training_return
-        );
+            format!("{:.4}", e.training_return),
+        ]);
     }
+    println!("{table}");
     let p = &r.pooled;
     let t = &p.tracking;
     println!(
@@ -156,15 +153,15 @@ fn print_report(r: &EvalReport) {
     );
 }
 
-/// The Monte Carlo tracking test of a trained policy at the end of a run: prints one line and
-/// returns the report as JSON for the run's summary, with the trace of the first episode.
+/// The Monte Carlo tracking test of a trained policy at the end of a run: logs one line and
+/// returns the report for the run's summary, with the trace of the first episode.
 pub fn final_evaluation(
     scene: &Scene,
     snapshot: mag_protocol::snapshot::PolicySnapshot,
     episodes: u32,
     steps: u32,
     seed: u64,
-) -> anyhow::Result<(serde_json::Value, mag_actor::eval::Trace)> {
+) -> anyhow::Result<(EvalReport, mag_actor::eval::Trace)> {
     use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
     let cfg = scene.auv()?;
     let mut policy = mag_actor::snapshot_policy::SnapshotPolicy::new(
@@ -184,7 +181,7 @@ pub fn final_evaluation(
         t.collisions,
         report.pooled.capture_rate
     );
-    Ok((serde_json::to_value(&report)?, traces.swap_remove(0)))
+    Ok((report, traces.swap_remove(0)))
 }
 
 #[cfg(test)]

@@ -1,7 +1,6 @@
 //! `mag`: the command-line edge of the project. Each subcommand parses its arguments, calls the
 //! libraries and reports; errors become one clear message and a non-zero exit.
 
-mod algorithm;
 mod bench;
 mod bench_learner;
 mod bench_protocol;
@@ -13,9 +12,12 @@ mod inspect;
 mod learn;
 mod plot;
 mod policy;
+mod progress;
 mod run_config;
 mod runtime;
+mod summary;
 mod sync_run;
+mod table;
 
 use clap::{Parser, Subcommand};
 
@@ -66,12 +68,14 @@ fn block_on(f: impl std::future::Future<Output = anyhow::Result<()>>) -> anyhow:
 }
 
 fn main() -> std::process::ExitCode {
+    // mag's own INFO lines; zenoh's from WARN up (its INFO lines are for zenoh's developers).
+    // RUST_LOG replaces this.
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
         )
-        .with_writer(std::io::stderr)
+        .with_writer(|| progress::LogWriter)
         .init();
     let cli = Cli::parse();
     let result = match cli.command {

@@ -4,8 +4,10 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use mag_discriminator::config::GailConfig;
+use mag_discriminator::config::{GailConfig, TerminationRemedy};
 use mag_learner::config::{PpoConfig, SacConfig};
+use mag_learner::ppo::Signal;
+use mag_learner::trainer::{Method, TrainerConfig};
 use serde::{Deserialize, Serialize};
 
 /// The training algorithm.
@@ -205,6 +207,30 @@ impl RunConfig {
 
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("run config serialises")
+    }
+
+    /// What the trainer of this run trains, for how long, and how often it checkpoints.
+    pub fn trainer(&self) -> TrainerConfig {
+        let method = if self.algorithm.on_policy() {
+            Method::Ppo { cfg: self.ppo.clone(), signals: self.signals() }
+        } else {
+            Method::Sac(self.sac.clone())
+        };
+        TrainerConfig { method, steps: self.steps, checkpoint_every: self.checkpoint_every, seed: self.seed }
+    }
+
+    /// The reward signals of a PPO run: the extrinsic reward, and GAIL's when it is used.
+    fn signals(&self) -> Vec<Signal> {
+        let mut s =
+            vec![Signal { name: "extrinsic".into(), gamma: self.ppo.gamma, bootstrap_terminals: false }];
+        if self.algorithm.uses_gail() {
+            s.push(Signal {
+                name: "gail".into(),
+                gamma: self.gail.gamma,
+                bootstrap_terminals: self.gail.termination_remedy == TerminationRemedy::BootstrapTerminals,
+            });
+        }
+        s
     }
 }
 

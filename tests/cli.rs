@@ -193,3 +193,49 @@ fn eval_takes_a_policy_file_and_refuses_one_of_another_shape() {
     let t = text(&o);
     assert!(!o.status.success() && t.contains("bad.mag") && t.contains("5 observations"), "{t}");
 }
+
+/// `mag learn` killed with SIGKILL as a real process, then started again on its folder, ends
+/// with the same policy bytes as a run never interrupted (exact resume through the checkpoint).
+#[test]
+fn mag_learn_killed_and_resumed_ends_with_the_weights_of_an_uninterrupted_run() {
+    use std::time::{Duration, Instant};
+    let dir = scratch("kill-learn");
+    let cfg = dir.join("ppo.toml");
+    std::fs::write(
+        &cfg,
+        "algorithm = \"ppo\"\nscene = \"pendulum\"\nsteps = 30000\nenvs = 2\ncheckpoint_every = 1\n\
+         [ppo]\nbuffer_size = 512\nbatch_size = 64\nepochs = 4\n[ppo.policy]\nhidden = [32, 32]\n\
+         [ppo.critic]\nhidden = [32, 32]\n",
+    )
+    .unwrap();
+    let learn = |out: &Path| {
+        Command::new(env!("CARGO_BIN_EXE_mag"))
+            .args(["learn", "--config", cfg.to_str().unwrap(), "--eval-episodes", "0", "--out"])
+            .arg(out)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let straight = dir.join("straight");
+    assert!(learn(&straight).wait().unwrap().success());
+
+    let killed = dir.join("killed");
+    let mut child = learn(&killed);
+    // Killed once a few checkpoints are on disk, mid-way through the run.
+    let t = Instant::now();
+    let saved = |d: &Path| std::fs::read_dir(d.join("checkpoints")).map_or(0, |e| e.count());
+    while saved(&killed) < 2
+        || std::fs::read_to_string(killed.join("metrics.csv")).map_or(0, |m| m.lines().count()) < 8
+    {
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before it could be killed");
+        assert!(t.elapsed() < Duration::from_secs(120), "no checkpoints after {:?}", t.elapsed());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!killed.join("summary.json").exists(), "killed before the end");
+    assert!(learn(&killed).wait().unwrap().success());
+    let policy = |d: &Path| std::fs::read(d.join("policy.magpol")).unwrap();
+    assert_eq!(policy(&killed), policy(&straight), "the resumed run's policy differs");
+}

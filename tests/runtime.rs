@@ -43,8 +43,7 @@ fn finish(child: Child, limit: Duration) -> String {
     let waiter = std::thread::spawn(move || child.wait_with_output().unwrap());
     while !waiter.is_finished() {
         if t.elapsed() > limit {
-            // SAFETY: kill(2) on our child.
-            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+            kill(pid as i32);
             panic!("mag train did not finish within {limit:?}");
         }
         std::thread::sleep(Duration::from_millis(100));
@@ -53,6 +52,11 @@ fn finish(child: Child, limit: Duration) -> String {
     let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
     assert!(o.status.success(), "mag train failed:\n{text}");
     text
+}
+
+/// SIGKILL to a process this test started.
+fn kill(pid: i32) {
+    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
 }
 
 /// A JSON file a process wrote (summaries, books, actor reports); its path in the panic if not.
@@ -124,6 +128,56 @@ fn mag_train_with_four_actors_finishes_with_a_growing_policy_and_balanced_books(
     assert!(csv.lines().next().unwrap().contains("approx_kl") && csv.contains("gail_reward_mean"));
 }
 
+/// One column of a metrics file, as numbers.
+fn column(path: &Path, name: &str) -> Vec<u64> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let k = lines.next().unwrap().split(',').position(|h| h == name).expect("the column is there");
+    lines.map(|l| l.split(',').nth(k).unwrap().parse().unwrap()).collect()
+}
+
+/// The first line of a metrics file.
+fn header(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    text.lines().next().unwrap_or_default().to_owned()
+}
+
+/// The checkpoint files a run kept, by name (the name holds the update count).
+fn checkpoints(out: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(out.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn mag_learn_and_mag_train_write_the_same_metric_columns_and_checkpoint_at_the_same_versions() {
+    let dir = scratch("both-ways");
+    let cfg = config(&dir, 10_000);
+    let learned = dir.join("learn");
+    let o = Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args(["learn", "--config", cfg.to_str().unwrap(), "--out", learned.to_str().unwrap()])
+        .args(["--eval-episodes", "1", "--eval-steps", "200"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let trained = dir.join("train");
+    finish(train(&cfg, &trained, 8, &[]), Duration::from_secs(180));
+    for file in ["metrics.csv", "disc-metrics.csv"] {
+        assert_eq!(header(&learned.join(file)), header(&trained.join(file)), "{file}");
+    }
+    assert!(header(&trained.join("metrics.csv")).contains("episodic_return,capture_rate,sps"));
+    // 10 000 steps in 2048-step buffers: 4 updates both ways, checkpoints after 2 and 4.
+    let versions = column(&learned.join("metrics.csv"), "policy_version");
+    assert_eq!(versions, vec![1, 2, 3, 4]);
+    assert_eq!(column(&trained.join("metrics.csv"), "policy_version"), versions);
+    assert_eq!(checkpoints(&learned), checkpoints(&trained));
+    assert_eq!(checkpoints(&learned), vec!["ppo-0000000002.ckpt", "ppo-0000000004.ckpt"]);
+    assert_eq!(summary(&learned)["updates"], summary(&trained)["updates"]);
+}
+
 #[test]
 fn a_killed_actor_is_restarted_with_current_weights_and_the_books_still_balance() {
     let dir = scratch("kill-actor");
@@ -133,8 +187,7 @@ fn a_killed_actor_is_restarted_with_current_weights_and_the_books_still_balance(
     let child = train(&cfg, &out, 3, &["--run", run]);
     wait_for_updates(&out, 3, Duration::from_secs(120));
     let pid = find_process(&["actor", "--run", run, "1"]).expect("actor 1 is running");
-    // SAFETY: kill(2) on a process this test started (through mag train).
-    unsafe { libc::kill(pid, libc::SIGKILL) };
+    kill(pid); // a process this test started, through mag train
     finish(child, Duration::from_secs(240));
     let s = summary(&out);
     assert_eq!(s["finished"], serde_json::json!(true));
@@ -160,8 +213,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
     let child = train(&cfg, &out, 2, &["--run", run]);
     wait_for_updates(&out, 5, Duration::from_secs(120));
     let pid = find_process(&["learner", "--run", run]).expect("the learner is running");
-    // SAFETY: as above.
-    unsafe { libc::kill(pid, libc::SIGKILL) };
+    kill(pid);
     finish(child, Duration::from_secs(240));
     let s = summary(&out);
     assert_eq!(s["finished"], serde_json::json!(true));
@@ -169,9 +221,10 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
     let log = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
     assert!(log.contains("learner resumes from"), "{log}");
     // Versions in metrics.csv never go back past the checkpoint and end at the total update count.
-    let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
-    let versions: Vec<u64> =
-        csv.lines().skip(1).map(|l| l.split(',').nth(1).unwrap().parse().unwrap()).collect();
+    let versions = column(&out.join("metrics.csv"), "policy_version");
+    // Monotone across the restart: the resumed learner goes on above what its predecessor
+    // broadcast after its last checkpoint (the actors' chunks show it), never repeating a version.
+    assert!(versions.windows(2).all(|w| w[0] < w[1]), "versions went back: {versions:?}");
     let last = *versions.last().unwrap();
     assert!(last >= 29, "60 000 steps in 2048-step buffers are 29 updates, the last version is {last}");
     assert_eq!(s["policy_version"].as_u64().unwrap(), last);
@@ -197,8 +250,15 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_the_run_goes_on() {
             TransportConfig { connect: vec![format!("tcp/127.0.0.1:{port}")], ..TransportConfig::default() };
         let session = transport::open(&tc).await.unwrap();
         let keys = mag_protocol::keys::RunKeys::new(run).unwrap();
+        let books = transport::JsonSubscriber::declare(
+            &session,
+            keys.metrics(mag_protocol::keys::Role::Learner, 0),
+            64,
+        )
+        .await
+        .unwrap();
         let p = Publisher::<TrajectoryChunk>::declare(&session, keys.trajectory(77)).await.unwrap();
-        tokio::time::sleep(Duration::from_millis(500)).await;
+        assert!(p.wait_for_subscribers(Duration::from_secs(30)).await.unwrap(), "the learner is never seen");
         for i in 0..5u8 {
             p.put_bytes(vec![i; 40]).await.unwrap();
         }
@@ -222,7 +282,20 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_the_run_goes_on() {
             next_obs: Floats(vec![0.0; 23]),
         };
         p.put(&nan).await.unwrap();
-        tokio::time::sleep(Duration::from_millis(500)).await;
+        // Closed once the learner's books show all six: none is lost in the closing session.
+        let t = Instant::now();
+        loop {
+            assert!(t.elapsed() < Duration::from_secs(30), "the learner never booked the garbage");
+            let (_, doc) =
+                tokio::time::timeout(Duration::from_secs(30), books.recv()).await.unwrap().unwrap();
+            let Ok(doc) = doc else { continue };
+            let a = &doc["accounting"];
+            let undecodable: u64 =
+                a["undecodable"].as_object().map_or(0, |m| m.values().filter_map(|v| v.as_u64()).sum());
+            if undecodable >= 5 && a["invalid"]["non_finite"]["chunks"].as_u64() == Some(1) {
+                break;
+            }
+        }
         transport::close(session, Duration::from_secs(3)).await.unwrap();
     });
     finish(child, Duration::from_secs(240));
@@ -232,6 +305,7 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_the_run_goes_on() {
     let undecodable: u64 = a["undecodable"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
     assert_eq!(undecodable, 5, "{a:#}");
     assert_eq!(a["invalid"]["non_finite"]["chunks"], serde_json::json!(1), "{a:#}");
+    assert_eq!(a["invalid_by_actor"]["77"]["non_finite"]["chunks"], serde_json::json!(1), "{a:#}");
     assert_balanced(&s["accounting"]);
 }
 
@@ -316,7 +390,7 @@ impl Hosts {
     fn new() -> Option<Hosts> {
         static MADE: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
         // SAFETY: geteuid(2) has no preconditions.
-        if unsafe { libc::geteuid() } != 0 || Command::new("ip").arg("-V").output().is_err() {
+        if !nix::unistd::geteuid().is_root() || Command::new("ip").arg("-V").output().is_err() {
             return None;
         }
         // Unique per test in this process, since the tests run in parallel threads.

@@ -4,6 +4,7 @@
 use std::sync::Arc;
 
 use mag_protocol::spaces::AUV_OBS_DIM;
+use mag_protocol::stats::{Moments, Spread};
 use serde::{Deserialize, Serialize};
 
 use crate::auv_env::{AuvEnv, AuvModel, Mode};
@@ -20,27 +21,6 @@ pub struct EvalSettings {
     pub steps: u32,
     /// Run seed; episode i starts from `episode_seed(seed, 0, i)`.
     pub seed: u64,
-}
-
-/// Mean and sample variance (N - 1) of a series, computed in one pass (Welford).
-#[derive(Debug, Clone, Copy, Default)]
-struct Moments {
-    n: u64,
-    mean: f64,
-    m2: f64,
-}
-
-impl Moments {
-    fn push(&mut self, x: f64) {
-        self.n += 1;
-        let d = x - self.mean;
-        self.mean += d / self.n as f64;
-        self.m2 += d * (x - self.mean);
-    }
-
-    fn var(&self) -> f64 {
-        if self.n > 1 { self.m2 / (self.n - 1) as f64 } else { 0.0 }
-    }
 }
 
 /// Running moments of the distance and of both positions.
@@ -100,7 +80,7 @@ impl Tracking {
 }
 
 /// Statistics of one tracking episode.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EpisodeStats {
     /// Seed the episode started from.
     pub seed: u64,
@@ -111,28 +91,6 @@ pub struct EpisodeStats {
     /// Return of eq. (11) over the episode as training would have run it: up to the first
     /// capture or collision, or the training step limit.
     pub training_return: f64,
-}
-
-/// Max / min / mean / sample variance of a set of values, as in Table 1.
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-pub struct Spread {
-    pub max: f64,
-    pub min: f64,
-    pub mean: f64,
-    pub var: f64,
-}
-
-impl Spread {
-    pub fn of(values: impl IntoIterator<Item = f64>) -> Self {
-        let mut m = Moments::default();
-        let (mut max, mut min) = (f64::NEG_INFINITY, f64::INFINITY);
-        for v in values {
-            m.push(v);
-            max = max.max(v);
-            min = min.min(v);
-        }
-        Self { max, min, mean: m.mean, var: m.var() }
-    }
 }
 
 /// All steps of all episodes together.
@@ -150,7 +108,7 @@ pub struct Pooled {
 }
 
 /// The report of `mag eval`; this is also its JSON form.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct EvalReport {
     pub scene: String,
     pub scene_hash: String,
@@ -278,21 +236,4 @@ pub fn evaluate(
         per_episode,
     };
     Ok((report, traces))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn moments_match_the_two_pass_formulas() {
-        let xs = [1.0, 4.0, 2.5, 7.0, -3.0];
-        let mut m = Moments::default();
-        xs.iter().for_each(|&x| m.push(x));
-        let mean = xs.iter().sum::<f64>() / 5.0;
-        let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 4.0;
-        assert!((m.mean - mean).abs() < 1e-12 && (m.var() - var).abs() < 1e-12);
-        let s = Spread::of(xs);
-        assert_eq!((s.max, s.min), (7.0, -3.0));
-    }
 }

@@ -51,7 +51,7 @@ pub fn record(
         return Err(RecordError::BadNoise(noise));
     }
     let normal = Normal::new(0.0f32, noise).map_err(|_| RecordError::BadNoise(noise))?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973);
+    let mut rng = ChaCha8Rng::seed_from_u64(mag_protocol::seeds::demonstration_noise(seed));
     let mut env = AuvEnv::new(AuvModel::new(scene), mode);
     let mut demos = Demonstrations::new(DemoHeader {
         obs_dim: AUV_OBS_DIM,

@@ -32,15 +32,18 @@ impl SnapshotPolicy {
         obs_dim: usize,
         act_dim: usize,
     ) -> Result<Self, ShapeMismatch> {
-        if snapshot.obs_dim as usize != obs_dim || snapshot.act_dim as usize != act_dim {
-            return Err(ShapeMismatch {
-                found_obs: snapshot.obs_dim,
-                found_act: snapshot.act_dim,
-                obs: obs_dim,
-                act: act_dim,
-            });
-        }
+        ShapeMismatch::check(&snapshot, obs_dim, act_dim)?;
         Ok(Self { name, snapshot, scratch: Scratch::default() })
+    }
+}
+
+impl ShapeMismatch {
+    /// Whether `snapshot` takes `obs` observations and gives `act` actions.
+    pub fn check(snapshot: &PolicySnapshot, obs: usize, act: usize) -> Result<(), Self> {
+        if snapshot.obs_dim as usize == obs && snapshot.act_dim as usize == act {
+            return Ok(());
+        }
+        Err(Self { found_obs: snapshot.obs_dim, found_act: snapshot.act_dim, obs, act })
     }
 }
 

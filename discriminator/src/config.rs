@@ -1,5 +1,5 @@
 //! The discriminator's hyperparameters, each documented once with its unit and default
-//! (ML-Agents' GAIL reward provider, `algorithms.md`, unless noted).
+//! (ML-Agents' GAIL reward provider unless noted).
 
 use mag_learner::config::{InvalidConfig, NetConfig};
 use serde::{Deserialize, Serialize};

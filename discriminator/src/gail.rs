@@ -31,7 +31,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::config::GailConfig;
-use crate::expert::ExpertSet;
+use mag_protocol::expert::ExpertSet;
 
 /// ML-Agents' guard: D is scaled by (1 - EPS) inside the log, bounding the reward by -ln(EPS).
 const REWARD_EPS: f64 = 1e-7;
@@ -181,7 +181,7 @@ impl Discriminator {
             normalizer,
             expert,
             counters: DiscCounters::default(),
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x4741_494c),
+            rng: ChaCha8Rng::seed_from_u64(mag_protocol::seeds::discriminator_batches(seed)),
             obs_dim: od,
             act_dim: ad,
             cfg,

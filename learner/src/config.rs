@@ -1,7 +1,7 @@
 //! Every learner hyperparameter, documented once, with its unit and default.
 //!
 //! Defaults are the paper's (section 4.1) where it gives a value, and ML-Agents' (whose terms the
-//! paper uses) elsewhere; `algorithms.md` lists both. TOML sections use these names exactly and
+//! paper uses) elsewhere; each field says which. TOML sections use these names exactly and
 //! unknown keys are errors.
 
 use mag_protocol::snapshot::Activation;
@@ -88,7 +88,7 @@ impl Schedule {
     }
 }
 
-/// PPO, as ML-Agents runs it (`algorithms.md`), plus the KL constraint of the paper's eq. (9).
+/// PPO, as ML-Agents runs it, plus the KL constraint of the paper's eq. (9).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PpoConfig {
@@ -239,7 +239,7 @@ impl PpoConfig {
 }
 
 /// Soft actor-critic: twin Q networks with Polyak-averaged targets, a tanh-squashed Gaussian
-/// actor and automatic entropy tuning (CleanRL / SB3 semantics, `algorithms.md`).
+/// actor and automatic entropy tuning (CleanRL / SB3 semantics).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SacConfig {

@@ -1,9 +1,10 @@
 //! Learners on burn 0.22 (Flex CPU backend): the PPO generator of the paper and SAC for the
 //! comparison, with crash-safe checkpoints in the protocol's checkpoint format.
 //!
-//! The learners are libraries driven with experience ([`segment::Segment`]s for PPO, transitions
-//! for SAC); the `mag` binary runs them in-process or behind Zenoh. Policies leave as protocol
-//! [`mag_protocol::snapshot::PolicySnapshot`]s, which actors run without burn.
+//! The learners are driven by one training core, the [`trainer::Trainer`], which both ways of
+//! training share: `mag learn` feeds it from environments in the same thread, the learner
+//! service ([`service`], `mag learner`) from actors' chunks over Zenoh. Policies leave as
+//! protocol [`mag_protocol::snapshot::PolicySnapshot`]s, which actors run without burn.
 
 pub mod config;
 pub mod error;
@@ -15,4 +16,6 @@ pub mod ppo;
 pub mod replay;
 pub mod sac;
 pub mod segment;
+pub mod service;
 pub mod state;
+pub mod trainer;

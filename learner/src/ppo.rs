@@ -37,7 +37,7 @@ pub struct Signal {
     pub gamma: f64,
     /// Bootstrap terminal steps from the value of their final observation, as if the episode
     /// went on: for a reward that is never negative (GAIL) this removes the pay for not ending
-    /// episodes (termination bias, `algorithms.md`). False for the extrinsic reward.
+    /// episodes (the termination bias of GAIL's positive reward). False for the extrinsic reward.
     pub bootstrap_terminals: bool,
 }
 
@@ -201,7 +201,7 @@ impl Ppo {
             optim,
             params,
             counters: Counters::default(),
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5050_4f00),
+            rng: ChaCha8Rng::seed_from_u64(mag_protocol::seeds::ppo(seed)),
             demos: None,
         })
     }
@@ -231,6 +231,12 @@ impl Ppo {
 
     pub fn config(&self) -> &PpoConfig {
         &self.cfg
+    }
+
+    /// Makes the policy version at least `version`, so that the next update's is above it: a
+    /// resumed learner continues above every version its predecessor broadcast.
+    pub fn raise_policy_version(&mut self, version: u64) {
+        self.counters.policy_version = self.counters.policy_version.max(version);
     }
 
     pub fn counters(&self) -> Counters {

@@ -194,7 +194,7 @@ impl Sac {
             normalizer: Normalizer::new(obs_dim, cfg.obs_clip, cfg.normalize),
             replay: Replay::new(cfg.buffer_size as usize, obs_dim, act_dim),
             counters: SacCounters::default(),
-            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x5341_4300),
+            rng: ChaCha8Rng::seed_from_u64(mag_protocol::seeds::sac(seed)),
             actor,
             critics,
             temperature,
@@ -207,6 +207,11 @@ impl Sac {
 
     pub fn config(&self) -> &SacConfig {
         &self.cfg
+    }
+
+    /// Makes the policy version at least `version` (see `Ppo::raise_policy_version`).
+    pub fn raise_policy_version(&mut self, version: u64) {
+        self.counters.policy_version = self.counters.policy_version.max(version);
     }
 
     pub fn counters(&self) -> SacCounters {

@@ -230,6 +230,17 @@ impl CheckpointDir {
         }
         Err(CheckpointError::NoneLoadable { dir: self.dir.clone(), damaged: skipped })
     }
+
+    /// What a process resumes from: the newest loadable checkpoint, with a warning for every
+    /// damaged file passed over and a line naming the one used (`who resumes from PATH`).
+    pub fn resume(&self, who: &str) -> Result<Option<Checkpoint>, CheckpointError> {
+        let Some(l) = self.load_latest()? else { return Ok(None) };
+        for s in &l.skipped {
+            tracing::warn!("skipped a damaged checkpoint: {s}");
+        }
+        tracing::info!("{who} resumes from {}", l.path.display());
+        Ok(Some(l.checkpoint))
+    }
 }
 
 #[cfg(test)]

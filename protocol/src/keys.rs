@@ -140,6 +140,13 @@ impl RunKeys {
     }
 }
 
+/// A random id for one process start: its member token's last part, and its chunks'
+/// `incarnation`.
+pub fn incarnation() -> u64 {
+    use rand::Rng;
+    rand::rng().random()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -5,16 +5,21 @@
 //! ([`message`]) in their envelope ([`codec`]), the policy snapshot with the forward pass every
 //! process computes identically ([`snapshot`]), and the Zenoh transport ([`transport`]). Nothing
 //! here depends on a simulator or on a tensor library. The [`checkpoint`] container is shared by
-//! the processes that train.
+//! the processes that train; the run folder's files are named in [`run_dir`], the seeds a run
+//! derives in [`seeds`].
 
 pub mod atomic_file;
 pub mod checkpoint;
 pub mod codec;
 pub mod demo;
+pub mod expert;
 pub mod floats;
 pub mod hash;
 pub mod keys;
 pub mod message;
+pub mod run_dir;
+pub mod seeds;
 pub mod snapshot;
 pub mod spaces;
+pub mod stats;
 pub mod transport;

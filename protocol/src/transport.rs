@@ -160,6 +160,9 @@ pub async fn open(cfg: &TransportConfig) -> Result<Session, TransportError> {
 }
 
 /// Closes a session, giving up after `timeout` (Zenoh's close can hang).
+/// How long a session close may take before a process gives up on it.
+pub const CLOSE_TIMEOUT: Duration = Duration::from_secs(3);
+
 pub async fn close(session: Session, timeout: Duration) -> Result<(), TransportError> {
     match tokio::time::timeout(timeout, session.close()).await {
         Ok(Ok(())) => Ok(()),
@@ -212,6 +215,21 @@ impl<M: Message> Publisher<M> {
         self.put_bytes(bytes).await
     }
 
+    /// Waits until a subscriber matches this publisher's key (zenoh's matching status), or
+    /// `timeout` passes; true when one does. Discovery is asynchronous: a put before any
+    /// subscriber is known reaches nobody.
+    pub async fn wait_for_subscribers(&self, timeout: Duration) -> Result<bool, TransportError> {
+        let key = self.key.clone();
+        wait_matching(timeout, || async {
+            self.inner
+                .matching_status()
+                .await
+                .map(|m| m.matching())
+                .map_err(|e| TransportError::Send { key: key.clone(), message: e.to_string() })
+        })
+        .await
+    }
+
     /// Sends already-encoded bytes (or anything else: tests use it to send garbage).
     pub async fn put_bytes(&self, bytes: Vec<u8>) -> Result<usize, TransportError> {
         let n = bytes.len();
@@ -221,6 +239,47 @@ impl<M: Message> Publisher<M> {
             .map_err(|e| TransportError::Send { key: self.key.clone(), message: e.to_string() })?;
         Ok(n)
     }
+}
+
+/// Polls `matching` every 10 ms until it is true or `timeout` has passed.
+async fn wait_matching<F, Fut>(timeout: Duration, matching: F) -> Result<bool, TransportError>
+where
+    F: Fn() -> Fut,
+    Fut: std::future::Future<Output = Result<bool, TransportError>>,
+{
+    let start = std::time::Instant::now();
+    loop {
+        if matching().await? {
+            return Ok(true);
+        }
+        if start.elapsed() >= timeout {
+            return Ok(false);
+        }
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+/// Waits until a queryable on `key` is known to `session` (zenoh's matching status of a
+/// querier), or `timeout` passes; true when one is.
+pub async fn wait_for_queryable(
+    session: &Session,
+    key: &str,
+    timeout: Duration,
+) -> Result<bool, TransportError> {
+    let declare = |e: zenoh::Error| TransportError::Declare {
+        what: "querier",
+        key: key.to_owned(),
+        message: e.to_string(),
+    };
+    let querier = session.declare_querier(key.to_owned()).await.map_err(declare)?;
+    wait_matching(timeout, || async {
+        querier
+            .matching_status()
+            .await
+            .map(|m| m.matching())
+            .map_err(|e| TransportError::Send { key: key.to_owned(), message: e.to_string() })
+    })
+    .await
 }
 
 /// Publishes JSON documents (metrics) without the envelope, so that any Zenoh client in any

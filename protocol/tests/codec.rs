@@ -208,6 +208,13 @@ fn validation_reports_shape_and_non_finite_values() {
     assert_eq!(c.validate(2, 1), Err(InvalidChunk::NonFinite { field: "rewards", index: 1 }));
     assert_eq!(c.validate(2, 1).unwrap_err().reason(), "non_finite");
     c.rewards.0[1] = 0.0;
+    // Actions and log-probabilities are checked as well: an actor's broken policy or sampler.
+    c.actions.0[0] = f32::INFINITY;
+    assert_eq!(c.validate(2, 1), Err(InvalidChunk::NonFinite { field: "actions", index: 0 }));
+    c.actions.0[0] = 0.0;
+    c.log_probs.0[1] = f32::NEG_INFINITY;
+    assert_eq!(c.validate(2, 1), Err(InvalidChunk::NonFinite { field: "log_probs", index: 1 }));
+    c.log_probs.0[1] = 0.0;
     c.final_obs.0.pop();
     assert!(matches!(c.validate(2, 1), Err(InvalidChunk::Length { field: "final_obs", .. })));
 }

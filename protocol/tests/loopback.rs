@@ -81,7 +81,10 @@ async fn two_sessions_exchange_chunks_policies_and_liveliness() {
     let sub: Subscriber<TrajectoryChunk> =
         Subscriber::declare(&b, keys.trajectories(), 64, DEFAULT_LIMIT).await.unwrap();
     let publ: Publisher<TrajectoryChunk> = Publisher::declare(&a, keys.trajectory(1)).await.unwrap();
-    tokio::time::sleep(Duration::from_millis(500)).await;
+    assert!(
+        publ.wait_for_subscribers(Duration::from_secs(10)).await.unwrap(),
+        "the subscriber is never seen"
+    );
     for seq in 0..20 {
         publ.put(&chunk(seq)).await.unwrap();
     }
@@ -100,7 +103,9 @@ async fn two_sessions_exchange_chunks_policies_and_liveliness() {
         let q = server.next().await.unwrap();
         transport::reply(q, &PolicyUpdate { run: "loop".into(), snapshot: snapshot() }).await.unwrap();
     });
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    let seen =
+        transport::wait_for_queryable(&b, &keys.policy_latest(), Duration::from_secs(10)).await.unwrap();
+    assert!(seen, "the queryable is never seen");
     let got = transport::query::<PolicyUpdate, PolicyUpdate>(
         &b,
         &keys.policy_latest(),

@@ -19,13 +19,16 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
 use mag_actor::eval::{EvalSettings, evaluate};
 use mag_actor::expert::Expert;
 use mag_actor::scene::Scene;
 use mag_protocol::demo::Demonstrations;
+use mag_protocol::run_dir::{self, RunDir};
 
-use crate::learn::{Eval, Progress};
+use crate::learn::Eval;
 use crate::run_config::RunConfig;
+use crate::summary::ExpertSummary;
 pub use suite::Suite;
 use suite::{Spec, algorithm_label};
 
@@ -62,8 +65,10 @@ impl Job {
     /// The file whose presence marks the job done.
     fn done_file(&self, out: &Path) -> PathBuf {
         match self {
-            Job::Run(s) => s.folder(out).join(SUMMARY),
-            Job::Expert { scene_name, seed, .. } => expert_folder(out, scene_name, *seed).join(SUMMARY),
+            Job::Run(s) => RunDir::new(s.folder(out)).summary(),
+            Job::Expert { scene_name, seed, .. } => {
+                RunDir::new(expert_folder(out, scene_name, *seed)).summary()
+            }
             Job::Demos(s) => suite::demo_file(out, &s.scene_name, s.seed),
         }
     }
@@ -72,19 +77,20 @@ impl Job {
     /// (`scene_hash`, the run config), if it was; files not yet written are not stale.
     fn stale(&self, out: &Path, scene_hash: u64) -> Option<String> {
         let hash_of = |summary: &Path| -> Option<String> {
-            let text = std::fs::read_to_string(summary).ok()?;
-            let v: serde_json::Value = match serde_json::from_str(&text) {
-                Ok(v) => v,
-                Err(e) => return Some(format!("{} is not readable JSON ({e})", summary.display())),
+            if !summary.exists() {
+                return None;
+            }
+            let found = match run_dir::read_json::<ExpertSummary>(summary) {
+                Ok(s) => s.evaluation.scene_hash,
+                Err(e) => return Some(format!("{e}")),
             };
-            let found = v["evaluation"]["scene_hash"].as_str().unwrap_or("none");
             (found != format!("{scene_hash:016x}"))
                 .then(|| format!("{} was made in a scene with hash {found}", summary.display()))
         };
         match self {
             Job::Run(s) => {
                 let dir = s.folder(out);
-                let cfg = dir.join("config.toml");
+                let cfg = RunDir::new(&dir).config();
                 // Compared without the demonstrations' path, which follows how --out is spelt.
                 let without_demos = |mut c: RunConfig| {
                     c.demos.clear();
@@ -100,10 +106,10 @@ impl Job {
                         ));
                     }
                 }
-                hash_of(&dir.join(SUMMARY))
+                hash_of(&RunDir::new(&dir).summary())
             }
             Job::Expert { scene_name, seed, .. } => {
-                hash_of(&expert_folder(out, scene_name, *seed).join(SUMMARY))
+                hash_of(&RunDir::new(expert_folder(out, scene_name, *seed)).summary())
             }
             Job::Demos(s) => {
                 let path = self.done_file(out);
@@ -155,11 +161,6 @@ impl Job {
 pub fn expert_folder(out: &Path, scene_name: &str, seed: u64) -> PathBuf {
     out.join("expert").join(format!("{scene_name}-seed{seed}"))
 }
-
-/// The file that marks a finished job.
-pub const SUMMARY: &str = "summary.json";
-/// The first tracking-test episode, step by step, for the figures.
-pub const TRACE: &str = "trace.csv";
 
 pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
     anyhow::ensure!((1..=100).contains(&a.seeds), "--seeds: {} is not in 1..=100", a.seeds);
@@ -251,6 +252,14 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
     // Recordings not yet finished; a run that reads demonstrations waits for them all.
     let recording = Arc::new((Mutex::new(demo_jobs), Condvar::new()));
     let (tx, rx) = mpsc::channel::<(String, f64, f64, anyhow::Result<String>)>();
+    // One bar for the suite and one for each run under way.
+    let bars = crate::progress::bars();
+    let overall = bars.add(
+        ProgressBar::new(total as u64).with_style(
+            ProgressStyle::with_template("suite [{bar:24}] {pos}/{len} jobs ({elapsed})")
+                .expect("the progress template is valid"),
+        ),
+    );
     let mut workers = Vec::new();
     for _ in 0..jobs_n.min(total.max(1)) {
         let (queue, recording, tx, out) = (queue.clone(), recording.clone(), tx.clone(), out.clone());
@@ -266,7 +275,10 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
                     }
                 }
                 let t = Instant::now();
-                let r = run_job(&job, &out, len);
+                let bar = crate::progress::bar(0);
+                bar.set_prefix(format!("{:<24} ", job.label()));
+                let r = run_job(&job, &out, len, &bar);
+                bar.finish_and_clear();
                 if matches!(job, Job::Demos(_)) {
                     *left.lock().expect("recording lock") -= 1;
                     changed.notify_all();
@@ -285,19 +297,27 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         done_cost += cost;
         // Estimated from the planned costs of what is done and what is left.
         let left = elapsed * (total_cost - done_cost).max(0.0) / done_cost.max(1e-9);
-        match r {
-            Ok(what) => println!(
+        let line = match r {
+            Ok(what) => format!(
                 "[{:>3}/{total}] {label}: {what} ({secs:.0} s; {:.0} s elapsed, about {:.0} s left)",
                 done + 1,
                 elapsed,
                 left
             ),
             Err(e) => {
-                println!("[{:>3}/{total}] {label}: FAILED: {e:#}", done + 1);
-                failed.push(label);
+                failed.push(label.clone());
+                format!("[{:>3}/{total}] {label}: FAILED: {e:#}", done + 1)
             }
+        };
+        overall.inc(1);
+        // Above the bars on a terminal; as plain lines elsewhere, where no bar is drawn.
+        if bars.is_hidden() {
+            println!("{line}");
+        } else {
+            bars.println(line)?;
         }
     }
+    overall.finish_and_clear();
     for w in workers {
         let _ = w.join();
     }
@@ -315,7 +335,7 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
 }
 
 /// Runs one job to completion in its folder; returns a one-line result.
-fn run_job(job: &Job, out: &Path, len: suite::Lengths) -> anyhow::Result<String> {
+fn run_job(job: &Job, out: &Path, len: suite::Lengths, bar: &ProgressBar) -> anyhow::Result<String> {
     let done = job.done_file(out);
     let dir = done.parent().expect("a job's file is in a folder");
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
@@ -327,35 +347,34 @@ fn run_job(job: &Job, out: &Path, len: suite::Lengths) -> anyhow::Result<String>
             if spec.uses_demos() {
                 cfg.demos = vec![suite::demo_file(out, &spec.scene_name, spec.seed)];
             }
-            let (summary, trace) = crate::learn::learn(&cfg, &scene, dir, Some(eval), Progress::Quiet)?;
+            let (summary, trace) = crate::learn::learn(&cfg, &scene, dir, Some(eval), bar)?;
             if let Some(t) = trace {
-                results::write_trace(&dir.join(TRACE), &t)?;
+                results::write_trace(&RunDir::new(dir).trace(), &t)?;
             }
-            let p = &summary["evaluation"]["pooled"];
+            let test = summary.tracking().context("the run's summary has no tracking test")?;
             Ok(format!(
                 "d {:.2} m, CV {}, training reward mean {:.3}, {:.0} s training",
-                p["mean_distance"].as_f64().unwrap_or(f64::NAN),
-                p["collisions"],
-                summary["training_reward"]["mean"].as_f64().unwrap_or(f64::NAN),
-                summary["wall_time_s"].as_f64().unwrap_or(f64::NAN)
+                test.pooled.tracking.mean_distance,
+                test.pooled.tracking.collisions,
+                summary.training.training_reward.mean,
+                summary.training.wall_time_s
             ))
         }
         Job::Expert { scene, seed, .. } => {
             let scene = Scene::load(scene)?;
             let cfg = scene.auv()?;
             let mut expert = Expert::new(cfg);
-            let settings =
-                EvalSettings { episodes: len.eval_episodes, steps: len.eval_steps, seed: seed + 1000 };
+            let seed = mag_protocol::seeds::evaluation(*seed);
+            let settings = EvalSettings { episodes: len.eval_episodes, steps: len.eval_steps, seed };
             let (report, traces) = evaluate(cfg, scene.config_hash(), &mut expert, None, settings)?;
-            results::write_trace(&dir.join(TRACE), &traces[0])?;
-            let summary = serde_json::json!({ "evaluation": report });
-            std::fs::write(&done, serde_json::to_string_pretty(&summary)?)
-                .with_context(|| format!("writing {}", done.display()))?;
-            Ok(format!("d {:.2} m", report.pooled.tracking.mean_distance))
+            results::write_trace(&RunDir::new(dir).trace(), &traces[0])?;
+            let line = format!("d {:.2} m", report.pooled.tracking.mean_distance);
+            run_dir::write_json(&done, &ExpertSummary { evaluation: report })?;
+            Ok(line)
         }
         Job::Demos(spec) => {
             let scene = Scene::load(&spec.scene)?;
-            crate::learn::record_demonstrations(&spec.cfg, &scene, scene.auv()?, &done)?;
+            crate::demo::record_demonstrations(&spec.cfg, &scene, &done)?;
             Ok(format!("{} episodes into {}", spec.cfg.demo_episodes, done.display()))
         }
     }

@@ -16,7 +16,8 @@ use crate::run_config::Algorithm;
 /// Wall-clock time spent by the invocations that ran jobs, kept across resumptions.
 const TIMING: &str = "timing.json";
 
-/// d of MAG may be at most this many times the expert's (the issue's bar).
+/// d of MAG may be at most this many times the expert's for the report to call it as close
+/// as the expert.
 const D_RATIO_BAR: f64 = 1.25;
 
 fn mean_std(xs: &[f64]) -> (f64, f64) {
@@ -427,37 +428,14 @@ fn tracking_table(
 /// One number of an outcome, for a table row.
 type Field = dyn Fn(&Outcome) -> f64;
 
-/// What differs from the paper, and why.
+/// Where the departures from the paper are written (once, with their reasons).
 const DEPARTURES: &str = "## Departures from the paper\n\n\
-- Simulator: the paper's Unity scenes are replaced by a 3-DOF REMUS-100 model (Prestero 2001 coefficients) \
-  in a 25 m pool; the vehicle cannot brake or reverse and turns with a radius of about 6 m, so the target's \
-  loop has rounded corners (radius 6 m) and a capture is a centre distance of 1 m. The paper's d values \
-  (about 1 m) come from a vehicle that can hold position next to the target; ours are not comparable in \
-  absolute terms, which is why the expert is the reference row. Scene 2's current fades towards the walls \
-  over 3 m (no water flows through a wall), so it no longer presses vehicles into the walls and corners; \
-  one that steers into a wall can still be left against it, since it cannot reverse.\n\
-- Expert: a model-predictive guidance controller written for this simulator (`actor/src/expert.rs`); the \
-  paper does not describe its demonstrations. In scene 2 it runs its guidance law without the planner \
-  (`[expert] plan = false` in `configs/scene2.toml`): planning is worse there (d 7.92 against 7.25 m over \
-  seeds 1-3) and MAG imitated the planner far worse (12.4 m against 7.5 m over seeds 1-3, before the \
-  integration fix below). In scene 3 its guidance law passes obstacles 2 m clear instead of 1.2 m \
-  (`[expert] obstacle_clearance`), which left MAG's errors more room (d 5.7 against 6.6 m, 27 against 33 \
-  collision violations over seeds 1-6, before that fix). The planner simulates its candidates in 0.1 s RK4 \
-  steps (`plan_substeps = 3`); with one 0.3 s step, as it used to, most simulated plans diverged and \
-  were never chosen, which left a weaker expert (d 3.78 m in scene 1 and 4.21 m in scene 3 against 3.45 \
-  and 3.02 m now, seeds 1-3).\n\
-- Behavioural cloning: GAIL and MAG add ML-Agents' behavioural-cloning term (`ppo.bc_strength`) on the same \
-  demonstrations; GAIL's reward alone did not teach station keeping within 100,000 steps (see the issue notes).\n\
-- Epochs: PPO, GAIL and MAG make 20 passes over each 2048-step buffer (`ppo.epochs`; the paper gives no \
-  number, ML-Agents' default is 3), each update stopping early once the KL bound of eq. (9) is passed. With 3, \
-  MAG's d in scene 1 was 5.50 m over seeds 1-3, with 8 4.20, with 12 3.78 and with 20 3.46 m; in scene 3 \
-  5.80, 4.41, 3.64 and 3.61 m.\n\
-- Memory: the paper's LSTM (memory 256, sequence length 64) is not used; all policies are feed-forward \
-  2-layer MLPs of the paper's widths.\n\
-- SAC: gradient updates every `sac.update_every` env steps as the config says (the paper does not give a \
-  training frequency), to keep the suite within an hour on 2 cores.\n\
-- Seeds: the paper reports one run per cell; here cells are mean ± std over seeds.\n\
-- Training time: measured on one CPU core per run, not the paper's GPU.\n";
+The simulator, the expert, the observation, the scenes' details, the training settings that differ from the \
+paper (20 PPO passes per buffer, behavioural cloning beside GAIL, the termination-bias remedy, SAC's update \
+frequency, no LSTM) and how results are reported (mean ± std over seeds, one CPU core per run) differ from \
+the paper as the project's README says, with the reasons and the figures behind them: \
+[README.md, \"Where this differs from the paper, and why\"](../../README.md#where-this-differs-from-the-paper-and-why). \
+Particular to this report:\n\n";
 
 #[cfg(test)]
 mod tests {

@@ -1,15 +1,17 @@
 //! What the finished jobs of a suite left in their folders, read back for the report: each
 //! run's summary, its training curve (`metrics.csv`) and its first tracking episode (`trace.csv`).
 
-use std::io::Write;
 use std::path::Path;
 
 use anyhow::Context;
-use mag_actor::eval::{Pooled, Spread, Trace};
+use mag_actor::eval::{Pooled, Trace};
+use mag_protocol::run_dir::{self, RunDir};
+use mag_protocol::stats::Spread;
 
+use super::expert_folder;
 use super::suite::Spec;
-use super::{SUMMARY, TRACE, expert_folder};
 use crate::run_config::Algorithm;
+use crate::summary::{ExpertSummary, RunSummary};
 
 /// One finished job.
 #[derive(Debug, Clone)]
@@ -112,52 +114,58 @@ pub fn collect(
 }
 
 fn read_outcome(dir: &Path, seed: u64, trained: bool) -> anyhow::Result<Option<Outcome>> {
-    let path = dir.join(SUMMARY);
+    let files = RunDir::new(dir);
+    let path = files.summary();
     if !path.exists() {
         return Ok(None);
     }
-    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{} is not valid JSON", path.display()))?;
-    let test: Pooled = serde_json::from_value(v["evaluation"]["pooled"].clone())
-        .with_context(|| format!("{}: evaluation.pooled", path.display()))?;
-    // A run too short to finish an episode has no reward statistics (its non-finite max and
-    // min were written as null): NaN, left out of the tables.
-    let reward = if trained {
-        let r = &v["training_reward"];
-        let stat = |k: &str| if r["max"].is_null() { f64::NAN } else { r[k].as_f64().unwrap_or(f64::NAN) };
-        Spread { max: stat("max"), min: stat("min"), mean: stat("mean"), var: stat("var") }
-    } else {
-        test.training_return
-    };
-    let training_capture_rate =
-        if trained { v["training_capture_rate"].as_f64().unwrap_or(f64::NAN) } else { f64::NAN };
-    let num = |x: &serde_json::Value, what: &str| -> anyhow::Result<f64> {
-        x.as_f64().with_context(|| format!("{}: {what} is missing or not a number", path.display()))
-    };
-    let time_s = if trained { Some(num(&v["wall_time_s"], "wall_time_s")?) } else { None };
-    let curve = if trained { read_curve(&dir.join("metrics.csv"))? } else { Vec::new() };
-    let trace = read_trace(&dir.join(TRACE))?;
-    Ok(Some(Outcome { seed, test, reward, training_capture_rate, time_s, curve, trace }))
+    let trace = read_trace(&files.trace())?;
+    if !trained {
+        let s: ExpertSummary = run_dir::read_json(&path)?;
+        let test = s.evaluation.pooled;
+        let reward = test.training_return;
+        return Ok(Some(Outcome {
+            seed,
+            test,
+            reward,
+            training_capture_rate: f64::NAN,
+            time_s: None,
+            curve: Vec::new(),
+            trace,
+        }));
+    }
+    let s: RunSummary = run_dir::read_json(&path)?;
+    let test = s.tracking().with_context(|| format!("{}: no tracking test", path.display()))?.pooled.clone();
+    let t = s.training;
+    Ok(Some(Outcome {
+        seed,
+        test,
+        // A run too short to finish an episode has no reward statistics (its non-finite max
+        // and min were written as null and read back as NaN): left out of the tables.
+        reward: t.training_reward,
+        training_capture_rate: t.training_capture_rate,
+        time_s: Some(t.wall_time_s),
+        curve: read_curve(&files.metrics())?,
+        trace,
+    }))
 }
 
-/// (env_steps, episode_return_mean) of every row of a run's `metrics.csv`.
+/// (env_steps, episodic_return) of every row of a run's `metrics.csv` with a finished episode.
 fn read_curve(path: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
-    let Ok(text) = std::fs::read_to_string(path) else { return Ok(Vec::new()) };
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    if !path.exists() {
+        return Ok(Vec::new());
+    }
+    let mut r = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
+    let header = r.headers().with_context(|| format!("reading {}", path.display()))?.clone();
     let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .with_context(|| format!("{}: no column {name}", path.display()))
+        header.iter().position(|h| h == name).with_context(|| format!("{}: no column {name}", path.display()))
     };
-    let (xs, ys) = (col("env_steps")?, col("episode_return_mean")?);
+    let (xs, ys) = (col("env_steps")?, col("episodic_return")?);
     let mut curve = Vec::new();
-    for (i, line) in lines.enumerate() {
-        let f: Vec<&str> = line.split(',').collect();
+    for (i, row) in r.records().enumerate() {
+        let row = row.with_context(|| format!("{} line {}", path.display(), i + 2))?;
         let get = |k: usize| -> anyhow::Result<f64> {
-            f.get(k)
+            row.get(k)
                 .and_then(|v| v.parse::<f64>().ok())
                 .with_context(|| format!("{} line {}: column {k} is not a number", path.display(), i + 2))
         };
@@ -170,56 +178,43 @@ fn read_curve(path: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
 }
 
 /// The columns of `trace.csv`, which `mag eval --trace` extends.
-pub const TRACE_HEADER: &str = "step,auv_x,auv_y,target_x,target_y,distance";
+pub const TRACE_COLUMNS: [&str; 6] = ["step", "auv_x", "auv_y", "target_x", "target_y", "distance"];
 
-/// Writes step `i` (from 0) of `t` in the columns of [`TRACE_HEADER`], without a line end.
-pub fn write_trace_fields(w: &mut impl Write, t: &Trace, i: usize) -> std::io::Result<()> {
-    write!(
-        w,
-        "{},{},{},{},{},{}",
-        i + 1,
-        t.auv[i][0],
-        t.auv[i][1],
-        t.target[i][0],
-        t.target[i][1],
-        t.distance[i]
-    )
-}
-
-/// Creates `path` and writes `header` and then whatever `body` writes; errors name the file.
-pub fn write_csv(
-    path: &Path,
-    header: &str,
-    body: impl FnOnce(&mut std::io::BufWriter<std::fs::File>) -> std::io::Result<()>,
-) -> anyhow::Result<()> {
-    let file = std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(file);
-    writeln!(w, "{header}")
-        .and_then(|()| body(&mut w))
-        .and_then(|()| w.flush())
-        .with_context(|| format!("writing {}", path.display()))
+/// Step `i` (from 0) of `t` in the columns of [`TRACE_COLUMNS`].
+pub fn trace_fields(t: &Trace, i: usize) -> [String; 6] {
+    [
+        (i + 1).to_string(),
+        t.auv[i][0].to_string(),
+        t.auv[i][1].to_string(),
+        t.target[i][0].to_string(),
+        t.target[i][1].to_string(),
+        t.distance[i].to_string(),
+    ]
 }
 
 pub fn write_trace(path: &Path, t: &Trace) -> anyhow::Result<()> {
-    write_csv(path, TRACE_HEADER, |w| {
-        for i in 0..t.distance.len() {
-            write_trace_fields(w, t, i)?;
-            writeln!(w)?;
-        }
-        Ok(())
-    })
+    let mut w = csv::Writer::from_path(path).with_context(|| format!("creating {}", path.display()))?;
+    w.write_record(TRACE_COLUMNS).with_context(|| format!("writing {}", path.display()))?;
+    for i in 0..t.distance.len() {
+        w.write_record(trace_fields(t, i)).with_context(|| format!("writing {}", path.display()))?;
+    }
+    w.flush().with_context(|| format!("writing {}", path.display()))
 }
 
 fn read_trace(path: &Path) -> anyhow::Result<Option<Trace>> {
-    let Ok(text) = std::fs::read_to_string(path) else { return Ok(None) };
+    if !path.exists() {
+        return Ok(None);
+    }
+    let mut r = csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
     let mut t = Trace::default();
-    for (i, line) in text.lines().enumerate().skip(1) {
-        let f: Vec<f32> = line.split(',').skip(1).map(|v| v.parse().unwrap_or(f32::NAN)).collect();
+    for (i, row) in r.records().enumerate() {
+        let line = i + 2;
+        let row = row.with_context(|| format!("{} line {line}", path.display()))?;
+        let f: Vec<f32> = row.iter().skip(1).map(|v| v.parse().unwrap_or(f32::NAN)).collect();
         anyhow::ensure!(
             f.len() == 5 && f.iter().all(|v| v.is_finite()),
-            "{} line {}: expected 5 finite numbers after the step",
-            path.display(),
-            i + 1
+            "{} line {line}: expected 5 finite numbers after the step",
+            path.display()
         );
         t.auv.push([f[0], f[1]]);
         t.target.push([f[2], f[3]]);
@@ -236,7 +231,7 @@ mod tests {
     fn traces_round_trip_and_a_damaged_line_is_named() {
         let dir = std::env::temp_dir().join(format!("mag-trace-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join(TRACE);
+        let path = RunDir::new(&dir).trace();
         let t = Trace {
             auv: vec![[1.5, -2.25], [1.75, -2.0]],
             target: vec![[3.0, 4.0], [3.125, 4.5]],
@@ -249,7 +244,7 @@ mod tests {
         std::fs::write(&path, "step,auv_x,auv_y,target_x,target_y,distance\n1,0,0,0,0,0\n2,0,x,0,0,0\n")
             .unwrap();
         let e = read_trace(&path).unwrap_err().to_string();
-        assert!(e.contains("line 3") && e.contains(TRACE), "{e}");
+        assert!(e.contains("line 3") && e.contains("trace.csv"), "{e}");
         assert!(read_trace(&dir.join("absent.csv")).unwrap().is_none());
         let _ = std::fs::remove_dir_all(&dir);
     }

@@ -1,7 +1,7 @@
-//! The distributed runtime: actor, learner and discriminator processes over Zenoh, the
-//! router, the monitor, and `mag train`, which runs them all on one machine.
+//! The command lines of the distributed runtime: the actor, learner and discriminator processes
+//! (each a thin wrapper over its crate's `service`), the router, the monitor, and `mag train`,
+//! which supervises them all on one machine.
 
-pub mod accounting;
 pub mod actor;
 pub mod discriminator;
 pub mod learner;

@@ -55,21 +55,20 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
         if last.elapsed().as_secs_f64() >= a.every {
             last = Instant::now();
             println!("run {} at {:.0} s", keys.run(), started.elapsed().as_secs_f64());
-            println!(
-                "  {:<28} {:>9} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8}",
+            let mut table = crate::table::new(&[
                 "process",
-                "steps",
-                "steps/s",
+                "env_steps",
+                "sps",
                 "episodes",
-                "return",
-                "capture",
-                "version",
+                "episodic_return",
+                "capture_rate",
+                "policy_version",
                 "disc acc",
-                "members"
-            );
+                "members",
+            ]);
+            let mut books = Vec::new();
             for (key, v) in &latest {
                 let name = key.rsplit("/metrics/").next().unwrap_or(key);
-                let steps = if v.get("env_steps").is_some() { num(v, "env_steps") } else { num(v, "steps") };
                 let acc = match (
                     v.get("disc_acc_expert").and_then(|x| x.as_f64()),
                     v.get("disc_acc_policy").and_then(|x| x.as_f64()),
@@ -77,34 +76,37 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
                     (Some(e), Some(p)) => format!("{:.2}", (e + p) / 2.0),
                     _ => "-".into(),
                 };
-                println!(
-                    "  {:<28} {:>9} {:>9} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8}",
-                    name,
-                    steps,
-                    num(v, "steps_per_s"),
+                table.add_row(vec![
+                    name.to_owned(),
+                    num(v, "env_steps"),
+                    num(v, "sps"),
                     num(v, "episodes"),
-                    num(v, "return_mean"),
+                    num(v, "episodic_return"),
                     num(v, "capture_rate"),
                     num(v, "policy_version"),
                     acc,
-                    num(v, "members")
-                );
+                    num(v, "members"),
+                ]);
                 if let Some(acct) = v.get("accounting") {
-                    println!(
-                        "    drops: stale {} | invalid {} | lost {} | undecodable {} | balanced {}",
+                    books.push(format!(
+                        "  {name} drops: stale {} | invalid {} | lost {} | undecodable {} | balanced {}",
                         acct["stale"]["steps"],
                         acct["invalid"],
                         acct["lost"]["steps"],
                         acct["undecodable"],
                         num(v, "balanced")
-                    );
+                    ));
                 }
+            }
+            println!("{table}");
+            for line in books {
+                println!("{line}");
             }
         }
         if a.duration > 0.0 && started.elapsed().as_secs_f64() > a.duration {
             break;
         }
     }
-    transport::close(session, net::CLOSE_TIMEOUT).await?;
+    transport::close(session, transport::CLOSE_TIMEOUT).await?;
     Ok(())
 }

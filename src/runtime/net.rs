@@ -2,7 +2,6 @@
 //! shutdown signal (Ctrl-C, SIGTERM, or a Control::Stop on the run's control key).
 
 use std::path::PathBuf;
-use std::time::Duration;
 
 use clap::Args;
 use mag_protocol::keys::RunKeys;
@@ -50,9 +49,6 @@ impl NetArgs {
     }
 }
 
-/// How long a session close may take before the process gives up on it.
-pub const CLOSE_TIMEOUT: Duration = Duration::from_secs(3);
-
 /// A shutdown signal every task can wait on; set by Ctrl-C or SIGTERM.
 pub fn shutdown_signal() -> watch::Receiver<bool> {
     let (tx, rx) = watch::channel(false);
@@ -65,10 +61,4 @@ pub fn shutdown_signal() -> watch::Receiver<bool> {
         let _ = tx.send(true);
     });
     rx
-}
-
-/// A random id for this process start.
-pub fn incarnation() -> u64 {
-    use rand::Rng;
-    rand::rng().random()
 }

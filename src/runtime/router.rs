@@ -31,6 +31,6 @@ pub async fn run(a: RouterArgs) -> anyhow::Result<()> {
     let session = transport::open(&cfg).await?;
     tracing::info!("router {} listening on {}", session.zid(), a.listen.join(", "));
     let _ = shutdown.changed().await;
-    transport::close(session, net::CLOSE_TIMEOUT).await?;
+    transport::close(session, transport::CLOSE_TIMEOUT).await?;
     Ok(())
 }

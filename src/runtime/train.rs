@@ -5,19 +5,25 @@
 //! progress, and writes the run folder with a final Monte Carlo evaluation in `summary.json`.
 
 use std::os::unix::process::CommandExt;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
 use mag_actor::scene::Scene;
+use mag_learner::service::accounting::BooksReport;
+use mag_learner::trainer::TrainingSummary;
+use mag_protocol::run_dir::{self, RunDir};
 use mag_protocol::snapshot::PolicySnapshot;
 use mag_protocol::transport::{self, JsonSubscriber, Mode, TransportConfig};
-use serde_json::json;
+use nix::sys::prctl;
+use nix::sys::signal::{self, Signal};
+use nix::unistd::Pid;
 
 use super::net;
 use crate::run_config::{Overrides, RunConfig};
+use crate::summary::{Evaluation, Restarts, RunSummary, RuntimeReport};
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
@@ -66,8 +72,8 @@ struct Proc {
 }
 
 impl Proc {
-    fn new(name: &str, args: Vec<String>, logs: &Path) -> Self {
-        Self { name: name.to_owned(), args, child: None, restarts: 0, log: logs.join(format!("{name}.log")) }
+    fn new(name: &str, args: Vec<String>, run_dir: &RunDir) -> Self {
+        Self { name: name.to_owned(), args, child: None, restarts: 0, log: run_dir.log(name) }
     }
 
     fn start(&mut self) -> anyhow::Result<()> {
@@ -75,16 +81,11 @@ impl Proc {
         let log = std::fs::OpenOptions::new().create(true).append(true).open(&self.log)?;
         let mut cmd = Command::new(exe);
         cmd.args(&self.args).stdin(Stdio::null()).stdout(log.try_clone()?).stderr(log);
-        // SAFETY: prctl(2) between fork and exec touches no memory of the parent. It makes the
-        // child get SIGTERM (and write its final checkpoint) if this supervisor dies, so no
-        // process of a run outlives it.
+        // SAFETY: the closure runs between fork and exec and only makes one system call, which
+        // touches no memory of the parent. It makes the child get SIGTERM (and write its final
+        // checkpoint) if this supervisor dies, so no process of a run outlives it.
         unsafe {
-            cmd.pre_exec(|| {
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM) == -1 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                Ok(())
-            });
+            cmd.pre_exec(|| prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from));
         }
         let child = cmd.spawn().with_context(|| format!("starting {}", self.name))?;
         self.child = Some(child);
@@ -98,18 +99,16 @@ impl Proc {
         Some(status)
     }
 
-    fn signal(&self, sig: i32) {
+    fn signal(&self, sig: Signal) {
         if let Some(c) = &self.child {
-            // SAFETY: kill(2) on a child we own; at worst the pid has exited and it fails.
-            unsafe {
-                libc::kill(c.id() as i32, sig);
-            }
+            // At worst the child has exited since: then there is nothing to signal.
+            let _ = signal::kill(Pid::from_raw(c.id() as i32), sig);
         }
     }
 
     /// SIGTERM, then SIGKILL after `grace`.
     fn stop(&mut self, grace: Duration) {
-        self.signal(libc::SIGTERM);
+        self.signal(Signal::SIGTERM);
         let t = Instant::now();
         while self.child.is_some() && t.elapsed() < grace {
             if self.ended().is_some() {
@@ -141,15 +140,18 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     };
     let cfg = RunConfig::load_with(&a.config, &o)?;
     let scene = Scene::load(&cfg.scene)?;
-    let sc = scene.auv().context("mag train runs the AUV scenes (use mag learn for pendulum)")?.clone();
+    scene.auv().context("mag train runs the AUV scenes (use mag learn for pendulum)")?;
     let out = a.out.clone();
-    let logs = out.join("logs");
+    let run_dir = RunDir::new(&out);
+    let logs = run_dir.logs();
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    std::fs::create_dir_all(out.join("actors"))?;
-    let config_path = out.join("config.toml");
-    std::fs::write(&config_path, cfg.to_toml())?;
+    std::fs::create_dir_all(run_dir.actors())
+        .with_context(|| format!("creating {}", run_dir.actors().display()))?;
+    let config_path = run_dir.config();
+    std::fs::write(&config_path, cfg.to_toml())
+        .with_context(|| format!("writing {}", config_path.display()))?;
     if cfg.algorithm.uses_gail() {
-        crate::learn::expert_set(&cfg, &scene, &sc, &out)?;
+        crate::demo::expert_set(&cfg, &scene, &run_dir)?;
     }
     let run_id = a.run.clone().unwrap_or_else(|| {
         out.file_name().map_or("train".into(), |n| {
@@ -171,7 +173,7 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     if a.sample_only {
         learner_args.push(s("--sample-only"));
     }
-    let mut learner = Proc::new("learner", [vec![s("learner")], learner_args].concat(), &logs);
+    let mut learner = Proc::new("learner", [vec![s("learner")], learner_args].concat(), &run_dir);
     let mut disc = (cfg.algorithm.uses_gail() && !a.sample_only).then(|| {
         Proc::new(
             "discriminator",
@@ -180,12 +182,12 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
                 common(&[s("--out"), out.display().to_string(), s("--connect"), endpoint.clone()]),
             ]
             .concat(),
-            &logs,
+            &run_dir,
         )
     });
     let mut actors: Vec<Proc> = (0..cfg.actors)
         .map(|i| {
-            let report = out.join("actors").join(format!("actor-{i}.json"));
+            let report = run_dir.actor_report(i);
             Proc::new(
                 &format!("actor-{i}"),
                 [
@@ -193,7 +195,7 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
                     common(&[s("--connect"), endpoint.clone(), s("--report"), report.display().to_string()]),
                 ]
                 .concat(),
-                &logs,
+                &run_dir,
             )
         })
         .collect();
@@ -234,7 +236,7 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     let keys = mag_protocol::keys::RunKeys::new(&run_id).map_err(|e| anyhow::anyhow!("run id: {e}"))?;
     let metrics =
         JsonSubscriber::declare(&session, keys.metrics(mag_protocol::keys::Role::Learner, 1), 64).await?;
-    let mut last_line = Instant::now();
+    let bar = crate::progress::bar(cfg.steps);
     let mut latest = serde_json::Value::Null;
     let mut interrupted = false;
     loop {
@@ -244,16 +246,15 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
             _ = shutdown.changed() => { interrupted = true; }
         }
         if interrupted {
+            bar.abandon();
             eprintln!(
                 "mag train: interrupted; stopping every process (the learner writes a final checkpoint)"
             );
             break;
         }
         if let Some(st) = learner.ended() {
-            let finished = std::fs::read_to_string(out.join("learner-summary.json"))
-                .ok()
-                .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-                .is_some_and(|v| v["finished"] == json!(true));
+            let finished =
+                run_dir::read_json::<TrainingSummary>(&run_dir.learner_summary()).is_ok_and(|s| s.finished);
             if st.success() && finished {
                 break;
             }
@@ -264,7 +265,9 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
                 learner.restarts,
                 learner.log.display()
             );
-            eprintln!("mag train: the learner ended ({st}); restarting it from its checkpoint");
+            bar.suspend(|| {
+                eprintln!("mag train: the learner ended ({st}); restarting it from its checkpoint")
+            });
             learner.start()?;
         }
         for p in actors.iter_mut().chain(disc.iter_mut()) {
@@ -281,38 +284,32 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
                     p.restarts,
                     p.log.display()
                 );
-                eprintln!("mag train: {} ended ({st}); restarting it", p.name);
+                bar.suspend(|| eprintln!("mag train: {} ended ({st}); restarting it", p.name));
                 p.start()?;
             }
         }
-        if last_line.elapsed() > Duration::from_secs(2) && latest.is_object() {
-            last_line = Instant::now();
+        if latest.is_object() {
             let f = |k: &str| latest[k].as_f64().unwrap_or(f64::NAN);
-            let target = f("steps_target");
-            let done = f("env_steps");
-            let width = 24usize;
-            let filled = ((done / target).clamp(0.0, 1.0) * width as f64) as usize;
-            eprintln!(
-                "[{}{}] {:>7.0}/{:.0} steps | {:>5.0} episodes | return {:>7.3} | capture {:>4.2} | {:>6.0} steps/s | policy v{:.0}",
-                "#".repeat(filled),
-                "-".repeat(width - filled),
-                done,
-                target,
-                f("episodes"),
-                f("return_mean"),
+            bar.set_position(latest["env_steps"].as_u64().unwrap_or(0).min(cfg.steps));
+            let n = |k: &str| latest[k].as_u64().unwrap_or(0);
+            let m = crate::progress::message(
+                n("policy_version"),
+                n("episodes"),
+                f("episodic_return"),
                 f("capture_rate"),
-                f("steps_per_s"),
-                f("policy_version")
+                f("sps"),
             );
+            bar.set_message(m);
         }
     }
+    bar.finish_and_clear();
     // Learner done (or interrupted): the actors got Control::Stop; give them time to leave.
     let grace = Duration::from_secs(10);
     if interrupted {
         // Everyone at once: actors and discriminator exit on SIGTERM, the learner after its
         // final checkpoint.
         for p in actors.iter().chain(disc.iter()) {
-            p.signal(libc::SIGTERM);
+            p.signal(Signal::SIGTERM);
         }
         learner.stop(grace);
     }
@@ -327,35 +324,36 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         p.stop(Duration::from_secs(5));
     }
     learner.stop(grace);
-    transport::close(session, net::CLOSE_TIMEOUT).await?;
+    transport::close(session, transport::CLOSE_TIMEOUT).await?;
     let wall = started.elapsed().as_secs_f64();
 
-    let read = |name: &str| -> serde_json::Value {
-        std::fs::read_to_string(out.join(name))
-            .ok()
-            .and_then(|t| serde_json::from_str(&t).ok())
-            .unwrap_or(json!(null))
-    };
-    let mut summary = read("learner-summary.json");
-    if !summary.is_object() {
-        anyhow::bail!("the learner wrote no summary; see {}", learner.log.display());
-    }
-    summary["accounting"] = read("accounting.json");
-    summary["actors"] = json!(cfg.actors);
-    summary["restarts"] = json!({
-        "learner": learner.restarts,
-        "discriminator": disc.as_ref().map_or(0, |d| d.restarts),
-        "actors": actors.iter().map(|p| p.restarts).sum::<u32>(),
+    let training = run_dir::read_json::<TrainingSummary>(&run_dir.learner_summary())
+        .with_context(|| format!("the learner wrote no summary; see {}", learner.log.display()))?;
+    let accounting = run_dir::read_json::<BooksReport>(&run_dir.accounting())
+        .with_context(|| format!("the learner wrote no books; see {}", learner.log.display()))?;
+    let mut summary = RunSummary::new(&cfg, training);
+    summary.runtime = Some(RuntimeReport {
+        accounting,
+        actors: cfg.actors,
+        restarts: Restarts {
+            learner: learner.restarts,
+            discriminator: disc.as_ref().map_or(0, |d| d.restarts),
+            actors: actors.iter().map(|p| p.restarts).sum::<u32>(),
+        },
+        run_wall_time_s: wall,
+        interrupted,
     });
-    summary["run_wall_time_s"] = json!(wall);
-    summary["interrupted"] = json!(interrupted);
     if a.eval_episodes > 0 && !interrupted && !a.sample_only {
-        let snap = PolicySnapshot::load(&out.join("policy.magpol"))?;
-        summary["evaluation"] =
-            crate::eval::final_evaluation(&scene, snap, a.eval_episodes, a.eval_steps, cfg.seed + 1000)?.0;
+        let snap = PolicySnapshot::load(&run_dir.policy())?;
+        let seed = mag_protocol::seeds::evaluation(cfg.seed);
+        let report = crate::eval::final_evaluation(&scene, snap, a.eval_episodes, a.eval_steps, seed)?.0;
+        summary.evaluation = Some(Evaluation::Tracking(Box::new(report)));
     }
-    let path = out.join("summary.json");
-    std::fs::write(&path, serde_json::to_string_pretty(&summary)?)?;
-    eprintln!("mag train: {} env steps in {wall:.1} s; wrote {}", summary["env_steps"], path.display());
+    run_dir::write_json(&run_dir.summary(), &summary)?;
+    eprintln!(
+        "mag train: {} env steps in {wall:.1} s; wrote {}",
+        summary.training.env_steps,
+        run_dir.summary().display()
+    );
     Ok(())
 }

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use mag_protocol::demo::{DemoError, DemoProblem, Demonstrations};
+use crate::demo::{DemoError, DemoProblem, Demonstrations};
 
 /// Why demonstrations cannot be used, with the file named.
 #[derive(Debug, thiserror::Error)]

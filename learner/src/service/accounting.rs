@@ -10,9 +10,9 @@
 use std::collections::{BTreeMap, HashMap};
 
 use mag_protocol::message::TrajectoryChunk;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Counts {
     pub chunks: u64,
     pub steps: u64,
@@ -35,6 +35,21 @@ impl Counts {
     }
 }
 
+/// `accounting.json`, and the `accounting` of a run's summary: the books and whether they
+/// balance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BooksReport {
+    pub accounting: Accounting,
+    pub balanced: bool,
+}
+
+impl BooksReport {
+    pub fn of(books: &Accounting) -> Self {
+        Self { accounting: books.clone(), balanced: books.balanced() }
+    }
+}
+
 /// What happens to a chunk.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Verdict {
@@ -46,19 +61,21 @@ pub enum Verdict {
     AfterStop,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Position {
     next_seq: u64,
     next_step: u64,
     next_episode: u64,
 }
 
-#[derive(Debug, Default, Serialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct Accounting {
     pub published: Counts,
     pub consumed: Counts,
     pub stale: Counts,
     pub invalid: BTreeMap<String, Counts>,
+    /// The invalid chunks again, per actor id and reason: which actor sends what.
+    pub invalid_by_actor: BTreeMap<u32, BTreeMap<String, Counts>>,
     pub lost: Counts,
     pub after_stop: Counts,
     pub duplicates: Counts,
@@ -118,6 +135,12 @@ impl Accounting {
         self.published.add(counts);
         if let Some(reason) = problem {
             self.invalid.entry(reason.to_owned()).or_default().add(counts);
+            self.invalid_by_actor
+                .entry(c.actor)
+                .or_default()
+                .entry(reason.to_owned())
+                .or_default()
+                .add(counts);
             Verdict::Invalid(reason.to_owned())
         } else if stopped {
             self.after_stop.add(counts);
@@ -204,6 +227,7 @@ mod tests {
         assert_eq!(a.lost, Counts { chunks: 2, steps: 8, episodes: 1 });
         assert_eq!(a.published, Counts { chunks: 6, steps: 24, episodes: 3 });
         assert_eq!(a.duplicates.chunks, 1);
+        assert_eq!(a.invalid_by_actor[&1]["non_finite"], Counts { chunks: 1, steps: 4, episodes: 0 });
         assert!(a.balanced(), "{a:?}");
     }
 }

@@ -1,0 +1,385 @@
+//! The actor process (`mag actor`): K environments acting with the protocol's policy snapshot,
+//! publishing trajectory chunks.
+//!
+//! Before its first step it fetches the current policy from the learner's queryable (and keeps
+//! asking until it gets one), so it never acts with weights nobody trained. New policies are
+//! swapped in between chunks. Each environment's stream of chunks is numbered within this
+//! process start (incarnation) and carries its step and episode counts, so the learner can
+//! account for every step; a chunk is sent only within the learner's credit window.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use mag_protocol::codec::DEFAULT_LIMIT;
+use mag_protocol::floats::Floats;
+use mag_protocol::keys::{Role, RunKeys};
+use mag_protocol::message::{Control, Credit, PolicyUpdate, TERMINATED, TRUNCATED, TrajectoryChunk};
+use mag_protocol::snapshot::{InvalidSnapshot, PolicySnapshot, Scratch};
+use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+use mag_protocol::stats::mean_or_nan;
+use mag_protocol::transport::{self, JsonPublisher, Publisher, Subscriber, TransportConfig, TransportError};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use tokio::sync::watch;
+
+use crate::auv_env::{AuvEnv, AuvModel, Mode};
+use crate::config::SceneConfig;
+use crate::env::{EnvError, VecEnv};
+use crate::snapshot_policy::ShapeMismatch;
+
+/// Everything an actor process is started with.
+pub struct ActorSettings {
+    pub scene: SceneConfig,
+    /// The run seed; the actor's own derives from it, its id and its incarnation.
+    pub seed: u64,
+    /// This actor's id within the run; `None`: a random one (replicas of one service).
+    pub id: Option<u32>,
+    /// Environments stepped together, their policy outputs computed in one batch.
+    pub envs: u32,
+    /// Steps per chunk (ML-Agents' time horizon).
+    pub chunk_steps: u32,
+    /// Chunks an environment may send beyond the learner's last credit.
+    pub window: u64,
+    /// Where to write the actor's final counts ([`ActorReport`]) when it exits.
+    pub report: Option<PathBuf>,
+    pub transport: TransportConfig,
+    pub keys: RunKeys,
+}
+
+/// Error policy: undecodable or foreign messages are skipped with a warning; a policy from the
+/// learner that does not fit this actor, a transport failure or a broken environment ends the
+/// actor with one of these (`mag train` restarts it).
+#[derive(Debug, thiserror::Error)]
+pub enum ActorError {
+    #[error("envs, chunk_steps and window must each be at least 1")]
+    Settings,
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    #[error("the learner's policy: {0}")]
+    InvalidPolicy(#[from] InvalidSnapshot),
+    #[error("the learner's policy: {0}")]
+    PolicyShape(#[from] ShapeMismatch),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+}
+
+/// An actor's metrics on `metrics/actor/<id>`, once a second.
+#[derive(Debug, Serialize)]
+struct ActorMetrics {
+    role: &'static str,
+    id: u32,
+    incarnation: String,
+    env_steps: u64,
+    chunks: u64,
+    episodes: u64,
+    captures: u64,
+    sps: f64,
+    /// Mean return of the episodes finished since the previous metrics (NaN: none).
+    episodic_return: f64,
+    policy_version: u64,
+}
+
+/// What an actor says it published, written when it exits (`actors/actor-<id>.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActorReport {
+    pub id: u32,
+    pub incarnation: String,
+    pub published_steps: u64,
+    pub published_chunks: u64,
+    pub published_episodes: u64,
+    pub captures: u64,
+}
+
+/// One environment's chunk stream.
+struct Stream {
+    seq: u64,
+    steps: u64,
+    episodes: u64,
+    until_seq: u64,
+    chunk: TrajectoryChunk,
+}
+
+#[derive(Default)]
+struct Totals {
+    steps: u64,
+    chunks: u64,
+    episodes: u64,
+    captures: u64,
+    returns: Vec<f64>,
+}
+
+fn empty_chunk(run: &str, actor: u32, incarnation: u64, env: u32) -> TrajectoryChunk {
+    TrajectoryChunk {
+        run: run.to_owned(),
+        actor,
+        incarnation,
+        env,
+        seq: 0,
+        first_step: 0,
+        first_episode: 0,
+        policy_version: 0,
+        obs_dim: AUV_OBS_DIM as u32,
+        act_dim: AUV_ACT_DIM as u32,
+        obs: Floats::default(),
+        actions: Floats::default(),
+        log_probs: Floats::default(),
+        rewards: Floats::default(),
+        flags: Vec::new(),
+        final_obs: Floats::default(),
+        next_obs: Floats::default(),
+    }
+}
+
+/// Asks the learner for the current policy until it answers (or shutdown).
+async fn fetch_policy(
+    session: &transport::Session,
+    key: &str,
+    run: &str,
+    shutdown: &mut watch::Receiver<bool>,
+) -> Result<Option<PolicySnapshot>, ActorError> {
+    let mut warned = Instant::now();
+    loop {
+        if *shutdown.borrow() {
+            return Ok(None);
+        }
+        match transport::query::<PolicyUpdate, PolicyUpdate>(
+            session,
+            key,
+            None,
+            Duration::from_secs(2),
+            DEFAULT_LIMIT,
+        )
+        .await?
+        {
+            Some(Ok(u)) if u.run == run => {
+                let s = u.snapshot;
+                s.validate()?;
+                ShapeMismatch::check(&s, AUV_OBS_DIM, AUV_ACT_DIM)?;
+                return Ok(Some(s));
+            }
+            Some(Ok(u)) => tracing::warn!("policy of another run '{}' on our key; ignored", u.run),
+            Some(Err(e)) => tracing::warn!("undecodable policy reply: {e}"),
+            None => {}
+        }
+        if warned.elapsed() > Duration::from_secs(10) {
+            tracing::warn!("no policy from the learner yet on {key}; still waiting");
+            warned = Instant::now();
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Result<(), ActorError> {
+    if a.envs == 0 || a.chunk_steps == 0 || a.window == 0 {
+        return Err(ActorError::Settings);
+    }
+    let keys = a.keys.clone();
+    let run = keys.run().to_owned();
+    let incarnation = mag_protocol::keys::incarnation();
+    let id = a.id.unwrap_or(incarnation as u32 & 0x7fff_ffff);
+    let session = transport::open(&a.transport).await?;
+    let _token = transport::declare_token(&session, keys.member(Role::Actor, id, incarnation)).await?;
+    let traj = Publisher::<TrajectoryChunk>::declare(&session, keys.trajectory(id)).await?;
+    let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Actor, id)).await?;
+    let policies = Subscriber::<PolicyUpdate>::declare(&session, keys.policy(), 4, DEFAULT_LIMIT).await?;
+    let credits = Subscriber::<Credit>::declare(&session, keys.credit(id), 1024, 4096).await?;
+    let control = Subscriber::<Control>::declare(&session, keys.control(), 4, 4096).await?;
+
+    let Some(mut policy) = fetch_policy(&session, &keys.policy_latest(), &run, &mut shutdown).await? else {
+        return Ok(());
+    };
+    tracing::info!(
+        "actor {} (incarnation {incarnation:016x}) starts with policy version {}",
+        id,
+        policy.version
+    );
+    let k = a.envs as usize;
+    let model = AuvModel::new(&a.scene);
+    let seed = mag_protocol::seeds::actor(a.seed, id, incarnation);
+    let mut venv = VecEnv::new((0..k).map(|_| AuvEnv::new(model.clone(), Mode::Training)).collect(), seed)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut streams: Vec<Stream> = (0..k)
+        .map(|i| Stream {
+            seq: 0,
+            steps: 0,
+            episodes: 0,
+            until_seq: a.window,
+            chunk: empty_chunk(&run, id, incarnation, i as u32),
+        })
+        .collect();
+    let (od, ad) = (AUV_OBS_DIM, AUV_ACT_DIM);
+    let mut raw = vec![0.0; k * policy.out_width()];
+    let mut actions = vec![0.0; k * ad];
+    let mut scratch = Scratch::default();
+    let mut obs_before = Vec::with_capacity(k * od);
+    let mut log_probs = vec![0.0f32; k];
+    let mut totals = Totals::default();
+    let mut running = vec![0.0f64; k];
+    let mut reported_returns = 0;
+    let started = Instant::now();
+    let mut last_metrics = Instant::now();
+    let mut stop_reason = None;
+
+    'run: loop {
+        // One chunk's worth of steps for every environment.
+        for _ in 0..a.chunk_steps {
+            obs_before.clear();
+            obs_before.extend_from_slice(venv.obs());
+            raw.resize(k * policy.out_width(), 0.0);
+            policy.head_outputs(&obs_before, &mut raw, &mut scratch);
+            let ow = policy.out_width();
+            for i in 0..k {
+                log_probs[i] = policy.sample_from(
+                    &raw[i * ow..(i + 1) * ow],
+                    &mut actions[i * ad..(i + 1) * ad],
+                    &mut rng,
+                );
+            }
+            venv.step(&actions)?;
+            for (i, s) in streams.iter_mut().enumerate() {
+                let step = venv.steps()[i];
+                let c = &mut s.chunk;
+                c.obs.0.extend_from_slice(&obs_before[i * od..(i + 1) * od]);
+                c.actions.0.extend_from_slice(&actions[i * ad..(i + 1) * ad]);
+                c.log_probs.0.push(log_probs[i]);
+                c.rewards.0.push(step.reward);
+                let flags = if step.terminated {
+                    TERMINATED
+                } else if step.truncated {
+                    TRUNCATED
+                } else {
+                    0
+                };
+                c.flags.push(flags);
+                running[i] += f64::from(step.reward);
+                if flags != 0 {
+                    c.final_obs.0.extend_from_slice(venv.final_obs(i));
+                    totals.returns.push(running[i]);
+                    totals.captures += u64::from(step.terminated && step.reward > 0.0);
+                    running[i] = 0.0;
+                }
+            }
+        }
+        // Publish every stream's chunk within its credit window.
+        for i in 0..k {
+            loop {
+                while let Some(r) = credits.try_recv() {
+                    if let Ok(c) = r.message
+                        && c.incarnation == incarnation
+                        && (c.env as usize) < k
+                    {
+                        let s = &mut streams[c.env as usize];
+                        s.until_seq = s.until_seq.max(c.until_seq);
+                    }
+                }
+                if streams[i].seq < streams[i].until_seq {
+                    break;
+                }
+                tokio::select! {
+                    r = credits.recv() => {
+                        if let Ok(c) = r?.message
+                            && c.incarnation == incarnation
+                            && (c.env as usize) < k
+                        {
+                            let s = &mut streams[c.env as usize];
+                            s.until_seq = s.until_seq.max(c.until_seq);
+                        }
+                    }
+                    _ = tokio::time::sleep(Duration::from_secs(3)) => {
+                        // The learner may have restarted and lost our stream: one more chunk
+                        // lets it see us and send credit again.
+                        streams[i].until_seq = streams[i].seq + 1;
+                    }
+                    // A learner that has stopped grants no more credit: without this an actor
+                    // waited 3 s per stream and sent chunks that trailed everyone's leaving.
+                    r = control.recv() => {
+                        if let Ok(Control::Stop { reason }) = r?.message {
+                            stop_reason = Some(reason);
+                            break 'run;
+                        }
+                    }
+                    _ = shutdown.changed() => break 'run,
+                }
+            }
+            let s = &mut streams[i];
+            let mut c = std::mem::replace(&mut s.chunk, empty_chunk(&run, id, incarnation, i as u32));
+            c.seq = s.seq;
+            c.first_step = s.steps;
+            c.first_episode = s.episodes;
+            c.policy_version = policy.version;
+            c.next_obs = Floats(venv.obs()[i * od..(i + 1) * od].to_vec());
+            let (n, eps) = (c.steps() as u64, c.flags.iter().filter(|f| **f != 0).count() as u64);
+            traj.put(&c).await?;
+            s.seq += 1;
+            s.steps += n;
+            s.episodes += eps;
+            totals.steps += n;
+            totals.episodes += eps;
+            totals.chunks += 1;
+        }
+        // Swap in the newest policy that arrived.
+        while let Some(r) = policies.try_recv() {
+            match r.message {
+                // Versions only grow within a run (a resumed learner goes on above what its
+                // predecessor broadcast): an older one is a reordered or replayed message.
+                Ok(u)
+                    if u.run == run
+                        && u.snapshot.validate().is_ok()
+                        && u.snapshot.version > policy.version =>
+                {
+                    policy = u.snapshot;
+                }
+                Ok(_) => {}
+                Err(e) => tracing::warn!("undecodable policy update: {e}"),
+            }
+        }
+        if let Some(r) = control.try_recv()
+            && let Ok(Control::Stop { reason }) = r.message
+        {
+            stop_reason = Some(reason);
+            break 'run;
+        }
+        if *shutdown.borrow() {
+            break 'run;
+        }
+        if last_metrics.elapsed() > Duration::from_secs(1) {
+            last_metrics = Instant::now();
+            let m = ActorMetrics {
+                role: "actor",
+                id,
+                incarnation: format!("{incarnation:016x}"),
+                env_steps: totals.steps,
+                chunks: totals.chunks,
+                episodes: totals.episodes,
+                captures: totals.captures,
+                sps: totals.steps as f64 / started.elapsed().as_secs_f64(),
+                episodic_return: mean_or_nan(totals.returns[reported_returns..].iter().copied()),
+                policy_version: policy.version,
+            };
+            reported_returns = totals.returns.len();
+            metrics.put(&m).await?;
+        }
+    }
+    if let Some(reason) = &stop_reason {
+        tracing::info!("actor {} stops: {reason}", id);
+    }
+    if let Some(path) = &a.report {
+        let report = ActorReport {
+            id,
+            incarnation: format!("{incarnation:016x}"),
+            published_steps: totals.steps,
+            published_chunks: totals.chunks,
+            published_episodes: totals.episodes,
+            captures: totals.captures,
+        };
+        mag_protocol::run_dir::write_json(path, &report)?;
+    }
+    // Let the last chunks leave the transmission queue before the session closes.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    transport::close(session, transport::CLOSE_TIMEOUT).await?;
+    Ok(())
+}

@@ -1,0 +1,132 @@
+//! The discriminator service (`mag discriminator`): serves GAIL scoring on the run's score key
+//! and trains on every batch it scored, checkpointing as it goes. Training runs on its own
+//! thread, so it overlaps the learner's update on the other core.
+//!
+//! Error policy: a request that does not decode or fit the run is dropped with a warning;
+//! transport, training and file failures end the service with a [`ServiceError`] (its last
+//! checkpoint stays), and `mag train` restarts it.
+
+use mag_learner::error::LearnerError;
+use mag_learner::trainer::{MetricsCsv, MetricsFileError};
+use mag_protocol::checkpoint::CheckpointError;
+use mag_protocol::codec::DEFAULT_LIMIT;
+use mag_protocol::expert::ExpertSet;
+use mag_protocol::floats::Floats;
+use mag_protocol::keys::{Role, RunKeys};
+use mag_protocol::message::{Control, ScoreReply, ScoreRequest};
+use mag_protocol::run_dir::RunDir;
+use mag_protocol::transport::{self, JsonPublisher, Server, Subscriber, TransportConfig, TransportError};
+use tokio::sync::watch;
+
+use crate::config::GailConfig;
+use crate::gail::Discriminator;
+use crate::record::DiscRecord;
+
+/// Everything the discriminator service is started with.
+pub struct DiscriminatorSettings {
+    pub gail: GailConfig,
+    /// Seed of the initial weights (see `mag_protocol::seeds::discriminator`).
+    pub seed: u64,
+    pub expert: ExpertSet,
+    pub run_dir: RunDir,
+    pub transport: TransportConfig,
+    pub keys: RunKeys,
+    /// Training passes between checkpoints.
+    pub checkpoint_every: u64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error(transparent)]
+    Learner(#[from] LearnerError),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Metrics(#[from] MetricsFileError),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    #[error("the training thread ended abnormally: {0}")]
+    Thread(String),
+}
+
+pub async fn run(s: DiscriminatorSettings, mut shutdown: watch::Receiver<bool>) -> Result<(), ServiceError> {
+    let keys = s.keys;
+    let incarnation = mag_protocol::keys::incarnation();
+    let (od, ad) = (s.expert.obs_dim, s.expert.act_dim);
+    s.run_dir.create()?;
+    let ckdir = s.run_dir.disc_checkpoints();
+    let mut disc = match ckdir.resume("discriminator")? {
+        Some(ck) => Discriminator::resume(s.gail, s.expert, &ck)?,
+        None => Discriminator::new(s.gail, s.expert, s.seed)?,
+    };
+    let mut csv = MetricsCsv::open(&s.run_dir.disc_metrics(), disc.counters().version > 0)?;
+    let session = transport::open(&s.transport).await?;
+    let _token = transport::declare_token(&session, keys.member(Role::Discriminator, 0, incarnation)).await?;
+    let server = Server::declare(&session, keys.score(), 8).await?;
+    let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Discriminator, 0)).await?;
+    let control = Subscriber::<Control>::declare(&session, keys.control(), 4, 4096).await?;
+    let mut scored_steps = 0u64;
+    loop {
+        let q = tokio::select! {
+            q = server.next() => q?,
+            r = control.recv() => {
+                if let Ok(Control::Stop { reason }) = r?.message {
+                    tracing::info!("discriminator stops: {reason}");
+                    break;
+                }
+                continue;
+            }
+            _ = shutdown.changed() => break,
+        };
+        let req: ScoreRequest = match transport::query_payload(&q, DEFAULT_LIMIT) {
+            Ok(r) => r,
+            Err(e) => {
+                tracing::warn!("undecodable score request dropped: {e}");
+                continue;
+            }
+        };
+        if req.run != keys.run() || req.obs_dim as usize != od || req.act_dim as usize != ad {
+            tracing::warn!(
+                "score request of run '{}' with sizes {}/{} refused",
+                req.run,
+                req.obs_dim,
+                req.act_dim
+            );
+            continue;
+        }
+        let scored = match disc.score(&req.obs, &req.actions) {
+            Ok(s) => s,
+            Err(e) => {
+                tracing::warn!("score request {} refused: {e}", req.request_id);
+                continue;
+            }
+        };
+        scored_steps += scored.rewards.len() as u64;
+        let reply = ScoreReply {
+            request_id: req.request_id,
+            discriminator_version: scored.version,
+            rewards: Floats(scored.rewards),
+        };
+        transport::reply(q, &reply).await?;
+        // Train on the batch just scored, off the async threads.
+        let (obs, actions) = (req.obs.0, req.actions.0);
+        let (d, stats) = tokio::task::spawn_blocking(move || {
+            let stats = disc.train(&obs, &actions);
+            (disc, stats)
+        })
+        .await
+        .map_err(|e| ServiceError::Thread(e.to_string()))?;
+        disc = d;
+        let record = DiscRecord { counters: disc.counters(), scored_steps, stats: stats? };
+        csv.row(&record.fields())?;
+        if record.counters.version.is_multiple_of(s.checkpoint_every.max(1)) {
+            ckdir.save(&disc.checkpoint()?)?;
+        }
+        metrics.put(&record).await?;
+    }
+    ckdir.save(&disc.checkpoint()?)?;
+    transport::close(session, transport::CLOSE_TIMEOUT).await?;
+    Ok(())
+}

@@ -1,0 +1,404 @@
+//! The learner service (`mag learner`): assembles the actors' chunks into PPO buffers (or SAC's
+//! replay) through the [`Trainer`], has them scored by the discriminator service when the method
+//! uses GAIL, broadcasts every new policy, checkpoints, and resumes from its run folder when
+//! restarted.
+//!
+//! Threads: the async side receives, validates and books chunks (see [`accounting`]), grants
+//! credits, serves the current policy and watches membership; a blocking thread owns the
+//! trainer. Between them a bounded channel: while an update runs, chunks wait there, then in the
+//! subscriber's FIFO, then the actors' credit windows close, so memory stays bounded however
+//! long the learner stalls.
+//!
+//! Error policy: bad messages are dropped and booked by reason (never an error); transport,
+//! trainer and file failures end the service with a [`ServiceError`] after what it had
+//! checkpointed, and `mag train` restarts it from there.
+
+pub mod accounting;
+mod remote;
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use mag_protocol::checkpoint::CheckpointError;
+use mag_protocol::codec::DEFAULT_LIMIT;
+use mag_protocol::expert::ExpertSet;
+use mag_protocol::keys::{Role, RunKeys};
+use mag_protocol::message::{Control, Credit, PolicyUpdate, TrajectoryChunk};
+use mag_protocol::run_dir::{self, RunDir};
+use mag_protocol::snapshot::SnapshotFileError;
+use mag_protocol::transport::{
+    self, JsonPublisher, Members, Publisher, Server, Session, Subscriber, TransportConfig, TransportError,
+};
+use serde::Serialize;
+use tokio::sync::{mpsc, watch};
+
+use self::accounting::{Accounting, BooksReport, Counts, Verdict};
+pub use self::remote::RemoteRewarder;
+use crate::trainer::{
+    MetricsCsv, MetricsFileError, Outcome, Trainer, TrainerConfig, TrainerError, UpdateRecord,
+};
+
+/// Everything the learner service is started with.
+pub struct LearnerSettings {
+    pub trainer: TrainerConfig,
+    pub run_dir: RunDir,
+    pub transport: TransportConfig,
+    pub keys: RunKeys,
+    /// Observation and action sizes of the run's actors.
+    pub dims: (usize, usize),
+    /// Demonstrations for PPO's behavioural-cloning term.
+    pub expert: Option<ExpertSet>,
+    /// Samples from a policy more than this many versions old are dropped as stale.
+    pub max_policy_lag: u64,
+    /// Chunks per actor stream granted beyond the last one consumed.
+    pub credit_window: u64,
+    /// Book what arrives without training (measures sampling alone).
+    pub sample_only: bool,
+    /// How long one score query waits for the discriminator before warning again.
+    pub discriminator_timeout: Duration,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    #[error(transparent)]
+    Transport(#[from] TransportError),
+    #[error(transparent)]
+    Trainer(#[from] TrainerError),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Metrics(#[from] MetricsFileError),
+    #[error(transparent)]
+    Policy(#[from] SnapshotFileError),
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    #[error("the trainer thread ended abnormally: {0}")]
+    Thread(String),
+}
+
+/// The ingest side's metrics (`metrics/learner/0`).
+#[derive(Serialize)]
+struct IngestMetrics<'a> {
+    role: &'static str,
+    policy_version: u64,
+    members: usize,
+    accounting: &'a Accounting,
+    balanced: bool,
+}
+
+/// The trainer's metrics (`metrics/learner/1`): an update's record and the run's progress.
+#[derive(Serialize)]
+struct TrainingMetrics<'a> {
+    role: &'static str,
+    steps_target: u64,
+    members: usize,
+    #[serde(flatten)]
+    record: &'a UpdateRecord,
+}
+
+/// Sampling-only progress (`metrics/learner/1` of a `sample_only` run).
+#[derive(Serialize)]
+struct SamplingMetrics {
+    role: &'static str,
+    env_steps: u64,
+    steps_target: u64,
+    sps: f64,
+    sample_only: bool,
+}
+
+type Live = Arc<Mutex<HashMap<String, bool>>>;
+
+fn live_members(live: &Live) -> usize {
+    live.lock().expect("members lock").values().filter(|v| **v).count()
+}
+
+pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Result<(), ServiceError> {
+    let keys = s.keys.clone();
+    let incarnation = mag_protocol::keys::incarnation();
+    s.run_dir.create()?;
+    let session = transport::open(&s.transport).await?;
+    let _token = transport::declare_token(&session, keys.member(Role::Learner, 0, incarnation)).await?;
+
+    let ckdir = s.run_dir.checkpoints(s.trainer.method.kind());
+    let resumed = ckdir.resume("learner")?;
+    let (od, ad) = s.dims;
+    let trainer = Trainer::new(s.trainer.clone(), od, ad, s.expert.as_ref(), resumed.as_ref())?;
+    let first = PolicyUpdate { run: keys.run().to_owned(), snapshot: trainer.snapshot()? };
+    tracing::info!("learner at policy version {}, {} env steps", first.snapshot.version, trainer.env_steps());
+    let (policy_tx, policy_rx) = watch::channel(first);
+
+    // Serve the current policy to actors that (re)start.
+    let server = Server::declare(&session, keys.policy_latest(), 64).await?;
+    let serve_rx = policy_rx.clone();
+    tokio::spawn(async move {
+        while let Ok(q) = server.next().await {
+            let msg = serve_rx.borrow().clone();
+            if let Err(e) = transport::reply(q, &msg).await {
+                tracing::warn!("policy reply: {e}");
+            }
+        }
+    });
+    // Membership: joins and leaves, logged and counted.
+    let members = Members::watch(&session, keys.members(), 256).await?;
+    let live: Live = Arc::new(Mutex::new(HashMap::new()));
+    let live_w = live.clone();
+    let mkeys = keys.clone();
+    tokio::spawn(async move {
+        while let Ok(ev) = members.next().await {
+            if let Some((role, id, inc)) = mkeys.parse_member(&ev.key) {
+                tracing::info!("{} {role} {id} ({inc:016x})", if ev.joined { "joined:" } else { "left:" });
+            }
+            live_w.lock().expect("members lock").insert(ev.key, ev.joined);
+        }
+    });
+
+    let (chunk_tx, chunk_rx) = mpsc::channel::<TrajectoryChunk>(32);
+    let (done_tx, mut done_rx) = watch::channel(false);
+    let trainer_thread = {
+        let ctx = TrainCtx {
+            trainer,
+            session: session.clone(),
+            keys: keys.clone(),
+            handle: tokio::runtime::Handle::current(),
+            stop: shutdown.clone(),
+            ckdir,
+            run_dir: s.run_dir.clone(),
+            chunks: chunk_rx,
+            policy_tx,
+            rewarder: RemoteRewarder::new(
+                session.clone(),
+                keys.clone(),
+                shutdown.clone(),
+                s.discriminator_timeout.max(Duration::from_secs(1)),
+                s.dims,
+            ),
+            live: live.clone(),
+            sample_only: s.sample_only,
+        };
+        tokio::task::spawn_blocking(move || {
+            let result = train_loop(ctx);
+            let _ = done_tx.send(true);
+            result
+        })
+    };
+
+    // Ingest: decode, validate, book, grant credit, forward.
+    let traj =
+        Subscriber::<TrajectoryChunk>::declare(&session, keys.trajectories(), 256, DEFAULT_LIMIT).await?;
+    let control = Publisher::<Control>::declare(&session, keys.control()).await?;
+    let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Learner, 0)).await?;
+    let mut credit_pubs: HashMap<u32, Publisher<Credit>> = HashMap::new();
+    let mut books = Accounting::default();
+    let mut stopped = false;
+    let mut stop_sent_at: Option<Instant> = None;
+    let mut last_metrics = Instant::now();
+    let mut last_chunk = Instant::now();
+    loop {
+        let msg = tokio::select! {
+            r = traj.recv() => Some(r?),
+            _ = done_rx.changed() => None,
+            _ = shutdown.changed() => None,
+            _ = tokio::time::sleep(Duration::from_millis(500)) => None,
+        };
+        if (*done_rx.borrow() || *shutdown.borrow() || stopped) && stop_sent_at.is_none() {
+            // The trainer is done (or, on Ctrl-C / SIGTERM, saves and exits): stop taking work,
+            // tell the actors, and book what they still send.
+            stopped = true;
+            if !*shutdown.borrow() {
+                control.put(&Control::Stop { reason: "the learner reached its step count".into() }).await?;
+            }
+            stop_sent_at = Some(Instant::now());
+        }
+        if let Some(r) = msg {
+            last_chunk = Instant::now();
+            match r.message {
+                Err(e) => books.undecodable(e.reason()),
+                Ok(c) => {
+                    let problem = if c.run != keys.run() {
+                        Some("run".to_owned())
+                    } else {
+                        c.validate(od as u32, ad as u32).err().map(|e| e.reason().to_owned())
+                    };
+                    let current = policy_rx.borrow().snapshot.version;
+                    let stale = c.policy_version + s.max_policy_lag < current;
+                    let verdict = books.admit(&c, problem.as_deref(), stale, stopped);
+                    if matches!(verdict, Verdict::Consume | Verdict::Stale) {
+                        grant(&session, &keys, &mut credit_pubs, &c, s.credit_window).await?;
+                    }
+                    if verdict == Verdict::Consume && chunk_tx.send(c).await.is_err() {
+                        // The trainer has ended; what is left is booked after the stop.
+                        stopped = true;
+                    }
+                }
+            }
+        }
+        if last_metrics.elapsed() > Duration::from_secs(1) {
+            last_metrics = Instant::now();
+            let doc = IngestMetrics {
+                role: "learner",
+                policy_version: policy_rx.borrow().snapshot.version,
+                members: live_members(&live),
+                accounting: &books,
+                balanced: books.balanced(),
+            };
+            metrics.put(&doc).await?;
+        }
+        if let Some(t) = stop_sent_at {
+            // Drain what the actors still send after the stop, until they have left and nothing
+            // has arrived for a while (their last chunks may trail their leaving).
+            let actors_left = !live
+                .lock()
+                .expect("members lock")
+                .iter()
+                .any(|(k, alive)| *alive && k.contains("/member/actor/"));
+            let quiet = last_chunk.elapsed() > Duration::from_millis(700);
+            if (actors_left && quiet && t.elapsed() > Duration::from_millis(500))
+                || t.elapsed() > Duration::from_secs(10)
+            {
+                break;
+            }
+        }
+    }
+    drop(chunk_tx);
+    let unused = trainer_thread.await.map_err(|e| ServiceError::Thread(e.to_string()))??;
+    books.unused(unused);
+    run_dir::write_json(&s.run_dir.accounting(), &BooksReport::of(&books))?;
+    tracing::info!(
+        "accounting balanced: {} ({} steps published, {} consumed)",
+        books.balanced(),
+        books.published.steps,
+        books.consumed.steps
+    );
+    transport::close(session, transport::CLOSE_TIMEOUT).await?;
+    Ok(())
+}
+
+async fn grant(
+    session: &Session,
+    keys: &RunKeys,
+    pubs: &mut HashMap<u32, Publisher<Credit>>,
+    c: &TrajectoryChunk,
+    window: u64,
+) -> Result<(), TransportError> {
+    if let std::collections::hash_map::Entry::Vacant(e) = pubs.entry(c.actor) {
+        e.insert(Publisher::declare(session, keys.credit(c.actor)).await?);
+    }
+    let credit = Credit {
+        run: keys.run().to_owned(),
+        actor: c.actor,
+        incarnation: c.incarnation,
+        env: c.env,
+        until_seq: c.seq + 1 + window,
+    };
+    pubs[&c.actor].put(&credit).await?;
+    Ok(())
+}
+
+struct TrainCtx {
+    trainer: Trainer,
+    session: Session,
+    keys: RunKeys,
+    handle: tokio::runtime::Handle,
+    stop: watch::Receiver<bool>,
+    ckdir: mag_protocol::checkpoint::CheckpointDir,
+    run_dir: RunDir,
+    chunks: mpsc::Receiver<TrajectoryChunk>,
+    policy_tx: watch::Sender<PolicyUpdate>,
+    rewarder: RemoteRewarder,
+    live: Live,
+    sample_only: bool,
+}
+
+/// Trains until the step count or a stop; returns what it received but did not train on.
+fn train_loop(mut ctx: TrainCtx) -> Result<Counts, ServiceError> {
+    let (handle, keys) = (ctx.handle.clone(), ctx.keys.clone());
+    let publisher = handle.block_on(Publisher::<PolicyUpdate>::declare(&ctx.session, keys.policy()))?;
+    let metrics = handle.block_on(JsonPublisher::declare(&ctx.session, keys.metrics(Role::Learner, 1)))?;
+    let steps_target = ctx.trainer.config().steps;
+    if ctx.sample_only {
+        return sample(&mut ctx, &metrics, steps_target);
+    }
+    let stop = ctx.stop.clone();
+    let mut csv = MetricsCsv::open(&ctx.run_dir.metrics(), ctx.trainer.env_steps() > 0)?;
+    let mut pending = Counts::default();
+    while !ctx.trainer.finished() {
+        let Some(c) = ctx.chunks.blocking_recv() else { break };
+        pending.add(Counts::of(&c));
+        if *stop.borrow() {
+            break;
+        }
+        // The actors act with the newest version they were sent: a predecessor's broadcast
+        // after its last checkpoint shows here, and the next version goes above it.
+        ctx.trainer.raise_policy_version(c.policy_version);
+        ctx.trainer.chunk(&c)?;
+        if ctx.trainer.pending_steps() == 0 {
+            // SAC observes every chunk at once: nothing of it waits.
+            pending = Counts::default();
+        }
+        let record = match ctx.trainer.poll(&mut ctx.rewarder)? {
+            Outcome::Collecting => continue,
+            Outcome::Interrupted => break,
+            Outcome::Updated(r) => r,
+        };
+        pending = Counts::default();
+        let update = PolicyUpdate { run: keys.run().to_owned(), snapshot: ctx.trainer.snapshot()? };
+        handle.block_on(publisher.put(&update))?;
+        ctx.policy_tx.send_replace(update);
+        csv.row(&record.fields())?;
+        let doc = TrainingMetrics {
+            role: "learner",
+            steps_target,
+            members: live_members(&ctx.live),
+            record: &record,
+        };
+        handle.block_on(metrics.put(&doc))?;
+        if record.checkpoint_due {
+            ctx.ckdir.save(&ctx.trainer.checkpoint()?)?;
+        }
+    }
+    // A run that reached its steps, or was asked to stop, ends with a checkpoint and the policy.
+    ctx.trainer.finish();
+    ctx.ckdir.save(&ctx.trainer.checkpoint()?)?;
+    ctx.trainer.snapshot()?.save(&ctx.run_dir.policy())?;
+    run_dir::write_json(&ctx.run_dir.learner_summary(), &ctx.trainer.summary())?;
+    Ok(drain(&mut ctx.chunks, pending))
+}
+
+/// `pending` and every chunk still queued for the trainer: received, never trained on.
+fn drain(chunks: &mut mpsc::Receiver<TrajectoryChunk>, mut pending: Counts) -> Counts {
+    while let Ok(c) = chunks.try_recv() {
+        pending.add(Counts::of(&c));
+    }
+    pending
+}
+
+/// `sample_only`: books and counts what arrives, trains nothing.
+fn sample(ctx: &mut TrainCtx, metrics: &JsonPublisher, steps_target: u64) -> Result<Counts, ServiceError> {
+    let handle = ctx.handle.clone();
+    let started = Instant::now();
+    let mut last = Instant::now();
+    let mut sampled = 0u64;
+    while sampled < steps_target {
+        let Some(c) = ctx.chunks.blocking_recv() else { break };
+        sampled += c.steps() as u64;
+        if last.elapsed() > Duration::from_secs(1) || sampled >= steps_target {
+            last = Instant::now();
+            let doc = SamplingMetrics {
+                role: "learner",
+                env_steps: sampled,
+                steps_target,
+                sps: sampled as f64 / started.elapsed().as_secs_f64(),
+                sample_only: true,
+            };
+            handle.block_on(metrics.put(&doc))?;
+        }
+    }
+    let mut summary = ctx.trainer.summary();
+    summary.env_steps = sampled;
+    summary.finished = sampled >= steps_target;
+    summary.sps = sampled as f64 / started.elapsed().as_secs_f64();
+    summary.wall_time_s = started.elapsed().as_secs_f64();
+    run_dir::write_json(&ctx.run_dir.learner_summary(), &summary)?;
+    Ok(drain(&mut ctx.chunks, Counts::default()))
+}
