@@ -8,6 +8,7 @@ use mag_protocol::stats::Spread;
 use serde::{Deserialize, Serialize};
 
 use crate::run_config::{Algorithm, RunConfig};
+use crate::runtime::ledger::ReportCheck;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunSummary {
@@ -61,8 +62,12 @@ pub enum Evaluation {
 /// The processes of a `mag train` run.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RuntimeReport {
-    /// The learner's books of every published chunk.
+    /// The learner's books of every published chunk; `balanced` here also means that every
+    /// actor's report agrees with them (`actor_reports`).
     pub accounting: BooksReport,
+    /// The actors' own reports compared with the books.
+    #[serde(default)]
+    pub actor_reports: ReportCheck,
     /// Actor processes.
     pub actors: u32,
     pub restarts: Restarts,

@@ -239,3 +239,66 @@ fn mag_learn_killed_and_resumed_ends_with_the_weights_of_an_uninterrupted_run() 
     let policy = |d: &Path| std::fs::read(d.join("policy.magpol")).unwrap();
     assert_eq!(policy(&killed), policy(&straight), "the resumed run's policy differs");
 }
+
+/// A checkpoint save that fails (EIO from fsync, ENOSPC from write, both injected with strace
+/// on the one checkpoint file's temporary) or is killed mid-way (SIGKILL at its fsync) ends
+/// `mag learn` with the file and the error named, never as success; the previous checkpoint
+/// stays, no temporary is left behind by an error, and a restart resumes from it to the
+/// weights of a run never disturbed.
+#[test]
+fn a_checkpoint_save_that_fails_or_is_killed_leaves_the_previous_one_to_resume_from() {
+    if !Command::new("strace").arg("-V").output().is_ok_and(|o| o.status.success()) {
+        eprintln!("skipped: strace is not installed");
+        return;
+    }
+    let dir = scratch("ckpt-faults");
+    let cfg = dir.join("ppo.toml");
+    std::fs::write(
+        &cfg,
+        "algorithm = \"ppo\"\nscene = \"pendulum\"\nsteps = 4096\nenvs = 2\ncheckpoint_every = 1\n\
+         [ppo]\nbuffer_size = 512\nbatch_size = 64\nepochs = 2\n[ppo.policy]\nhidden = [16, 16]\n\
+         [ppo.critic]\nhidden = [16, 16]\n",
+    )
+    .unwrap();
+    let learn = ["learn", "--config", cfg.to_str().unwrap(), "--eval-episodes", "0", "--out"];
+    let straight = dir.join("straight");
+    let o = Command::new(env!("CARGO_BIN_EXE_mag")).args(learn).arg(&straight).output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let policy = |d: &Path| std::fs::read(d.join("policy.magpol")).unwrap();
+    for (fault, syscall, inject, says) in [
+        ("eio", "fsync", "error=EIO", Some("Input/output error")),
+        ("enospc", "write", "error=ENOSPC", Some("No space left on device")),
+        ("kill", "fsync", "signal=SIGKILL", None),
+    ] {
+        let out = dir.join(fault);
+        let ckpts = out.join("checkpoints");
+        let tmp = ckpts.join("ppo-0000000003.ckpt.tmp");
+        let o = Command::new("strace")
+            .args(["-f", "-qq", "-o", "/dev/null", "-P", tmp.to_str().unwrap()])
+            .args(["-e", &format!("trace={syscall}"), "-e", &format!("inject={syscall}:{inject}")])
+            .arg(env!("CARGO_BIN_EXE_mag"))
+            .args(learn)
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "{fault}: a failed save ended as success:\n{}", text(&o));
+        if let Some(says) = says {
+            let t = text(&o);
+            assert!(t.contains("ppo-0000000003.ckpt") && t.contains(says), "{fault}: {t}");
+            assert!(!tmp.exists(), "{fault}: the temporary was left behind");
+        }
+        assert!(!out.join("summary.json").exists(), "{fault}");
+        let mut saved: Vec<_> = std::fs::read_dir(&ckpts)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".ckpt"))
+            .collect();
+        saved.sort();
+        assert_eq!(saved.last().map(String::as_str), Some("ppo-0000000002.ckpt"), "{fault}: {saved:?}");
+        let o = Command::new(env!("CARGO_BIN_EXE_mag")).args(learn).arg(&out).output().unwrap();
+        let t = text(&o);
+        assert!(o.status.success(), "{fault}: {t}");
+        assert!(t.contains("resumes from") && t.contains("ppo-0000000002.ckpt"), "{fault}: {t}");
+        assert_eq!(policy(&out), policy(&straight), "{fault}: the resumed run's policy differs");
+    }
+}

@@ -56,7 +56,23 @@ fn finish(child: Child, limit: Duration) -> String {
 
 /// SIGKILL to a process this test started.
 fn kill(pid: i32) {
-    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::Signal::SIGKILL);
+    signal(pid, nix::sys::signal::Signal::SIGKILL);
+}
+
+/// A signal to a process this test started.
+fn signal(pid: i32, sig: nix::sys::signal::Signal) {
+    let _ = nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), sig);
+}
+
+/// Resident memory of a process, in MiB (0 once it has gone).
+fn rss_mib(pid: i32) -> f64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let kb = status
+        .lines()
+        .find_map(|l| l.strip_prefix("VmRSS:"))
+        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+        .unwrap_or(0.0);
+    kb / 1024.0
 }
 
 /// A JSON file a process wrote (summaries, books, actor reports); its path in the panic if not.
@@ -105,6 +121,25 @@ fn assert_balanced(books: &serde_json::Value) {
     assert!(books["accounting"]["consumed"]["steps"].as_u64().unwrap() > 0, "{books:#}");
 }
 
+/// Each actor report (its own count of what it published) equals what the books say that
+/// actor's incarnation published.
+fn assert_reports_agree(books: &serde_json::Value, reports: &[serde_json::Value]) {
+    for r in reports {
+        let booked = &books["accounting"]["published_by_actor"][r["id"].to_string()]
+            [r["incarnation"].as_str().unwrap()];
+        for (field, theirs) in
+            [("chunks", "published_chunks"), ("steps", "published_steps"), ("episodes", "published_episodes")]
+        {
+            assert_eq!(booked[field], r[theirs], "actor {r:#} against the books {books:#}");
+        }
+    }
+}
+
+/// Nothing was lost in transit (`lost` counts gaps, heads and tails).
+fn assert_nothing_lost(books: &serde_json::Value) {
+    assert_eq!(books["accounting"]["lost"]["chunks"], serde_json::json!(0), "{books:#}");
+}
+
 #[test]
 fn mag_train_with_four_actors_finishes_with_a_growing_policy_and_balanced_books() {
     let dir = scratch("four");
@@ -118,12 +153,13 @@ fn mag_train_with_four_actors_finishes_with_a_growing_policy_and_balanced_books(
     assert!(s["policy_version"].as_u64().unwrap() >= 9, "{s:#}");
     assert!(s["evaluation"]["pooled"].is_object(), "{s:#}");
     assert_balanced(&s["accounting"]);
-    // Every actor's own count of what it published equals what the learner booked.
-    let mut published = 0;
-    for i in 0..4 {
-        published += json(&out.join(format!("actors/actor-{i}.json")))["published_steps"].as_u64().unwrap();
-    }
-    assert_eq!(published, s["accounting"]["accounting"]["published"]["steps"].as_u64().unwrap(), "{log}");
+    assert_nothing_lost(&s["accounting"]);
+    // Every actor's own count of what it published equals what the learner booked for it.
+    let reports: Vec<_> = (0..4).map(|i| json(&out.join(format!("actors/actor-{i}.json")))).collect();
+    assert_reports_agree(&s["accounting"], &reports);
+    assert_eq!(s["actor_reports"]["compared"], serde_json::json!(4), "{log}");
+    let books = &s["accounting"]["accounting"];
+    assert_eq!(books["streams_ended"], books["streams"], "every stream sent its last ledger: {books:#}");
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
     assert!(csv.lines().next().unwrap().contains("approx_kl") && csv.contains("gail_reward_mean"));
 }
@@ -202,6 +238,100 @@ fn a_killed_actor_is_restarted_with_current_weights_and_the_books_still_balance(
         .collect();
     assert_eq!(versions.len(), 2, "{log}");
     assert!(versions[1] >= 3, "restarted with version {}", versions[1]);
+}
+
+#[test]
+fn an_actor_frozen_past_its_lease_is_dropped_and_goes_on_as_a_new_incarnation() {
+    use nix::sys::signal::Signal;
+    let dir = scratch("lease");
+    let cfg = config(&dir, 40_000);
+    let out = dir.join("run");
+    let run = "lease";
+    let child = train(&cfg, &out, 3, &["--run", run, "--lease", "4"]);
+    wait_for_updates(&out, 3, Duration::from_secs(120));
+    let pid = find_process(&["actor", "--run", run, "1"]).expect("actor 1 is running");
+    signal(pid, Signal::SIGSTOP);
+    // Well past the 4 s lease, whose clock stands still while the learner's ingest waits on an
+    // update, and past Zenoh's own 10 s transport lease: the notice sent at expiry is lost with
+    // the connection, and the one sent again at the actor's next chunk tells it.
+    std::thread::sleep(Duration::from_secs(15));
+    signal(pid, Signal::SIGCONT);
+    let log = finish(child, Duration::from_secs(240));
+    let s = summary(&out);
+    assert_eq!(s["finished"], serde_json::json!(true));
+    assert_eq!(s["restarts"]["actors"], serde_json::json!(0), "frozen, not killed: {s:#}");
+    let learner = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
+    assert!(learner.contains("lease expired: actor 1 "), "{learner}");
+    let actor = std::fs::read_to_string(out.join("logs/actor-1.log")).unwrap();
+    assert!(actor.contains("lease on incarnation") && actor.contains("goes on as incarnation"), "{actor}");
+    let books = &s["accounting"];
+    assert!(books["accounting"]["leases_expired"].as_u64().unwrap() >= 1, "{books:#}");
+    // The new incarnation's report agrees with the books; the old one's streams closed with
+    // its last ledger.
+    assert_balanced(books);
+    let report = json(&out.join("actors/actor-1.json"));
+    assert!(report["leases_expired"].as_u64().unwrap() >= 1, "{report:#}\n{log}");
+    assert_reports_agree(books, &[report]);
+}
+
+/// The learner frozen 20 s (SIGSTOP, longer than Zenoh's 10 s transport lease): every process's
+/// resident memory stays bounded while it is, and the run recovers and finishes.
+#[test]
+fn a_stalled_learner_keeps_every_process_memory_bounded_and_the_run_recovers() {
+    use nix::sys::signal::Signal;
+    let dir = scratch("stall");
+    let cfg = config(&dir, 40_000);
+    let out = dir.join("run");
+    let run = "stall";
+    let child = train(&cfg, &out, 2, &["--run", run]);
+    wait_for_updates(&out, 3, Duration::from_secs(120));
+    let procs: Vec<(&str, i32)> = [
+        ("learner", &["learner", "--run", run][..]),
+        ("discriminator", &["discriminator", "--run", run]),
+        ("actor-0", &["actor", "--run", run, "0"]),
+        ("actor-1", &["actor", "--run", run, "1"]),
+    ]
+    .into_iter()
+    .map(|(name, parts)| (name, find_process(parts).unwrap_or_else(|| panic!("{name} is running"))))
+    .collect();
+    let measure = || procs.iter().map(|(_, pid)| rss_mib(*pid)).collect::<Vec<_>>();
+    let before = measure();
+    let learner = procs[0].1;
+    signal(learner, Signal::SIGSTOP);
+    let mut during = vec![0.0f64; procs.len()];
+    for _ in 0..20 {
+        std::thread::sleep(Duration::from_secs(1));
+        for (d, m) in during.iter_mut().zip(measure()) {
+            *d = d.max(m);
+        }
+    }
+    signal(learner, Signal::SIGCONT);
+    wait_for_updates(&out, 5, Duration::from_secs(120));
+    let after = measure();
+    for (i, (name, _)) in procs.iter().enumerate() {
+        eprintln!(
+            "{name}: resident {:.0} MiB before, {:.0} at most while stalled, {:.0} after",
+            before[i], during[i], after[i]
+        );
+        // Credit windows, bounded channels and FIFOs: nothing piles up while the learner sleeps.
+        assert!(
+            during[i] < before[i] * 1.25 + 32.0,
+            "{name} grew from {:.0} to {:.0} MiB",
+            before[i],
+            during[i]
+        );
+    }
+    finish(child, Duration::from_secs(240));
+    let s = summary(&out);
+    assert_eq!(s["finished"], serde_json::json!(true));
+    assert_eq!(s["restarts"]["learner"], serde_json::json!(0), "{s:#}");
+    let books = &s["accounting"];
+    assert_eq!(
+        books["accounting"]["leases_expired"],
+        serde_json::json!(0),
+        "a stalled learner expires no lease: {books:#}"
+    );
+    assert_balanced(books);
 }
 
 #[test]
@@ -430,6 +560,27 @@ impl Hosts {
         self.children.len() as u32 - 1
     }
 
+    /// Runs a command inside host `h`'s namespace (iptables, tc); panics naming it if it fails.
+    fn exec(&self, h: usize, cmd: &[&str]) {
+        let ok = Command::new("ip")
+            .args(["netns", "exec", &self.names[h]])
+            .args(cmd)
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(ok, "on host {h}: `{}` failed", cmd.join(" "));
+    }
+
+    /// Host `h`'s link (its one device besides loopback).
+    fn link(&self, h: usize) -> String {
+        let o = Command::new("ip").args(["-n", &self.names[h], "-o", "link", "show"]).output().unwrap();
+        let text = String::from_utf8_lossy(&o.stdout).into_owned();
+        text.lines()
+            .filter_map(|l| l.split(": ").nth(1))
+            .map(|n| n.split('@').next().unwrap().to_owned())
+            .find(|n| n != "lo")
+            .unwrap_or_else(|| panic!("host {h} has no link: {text}"))
+    }
+
     /// Kills process `i` (SIGKILL) and reaps it.
     fn kill(&mut self, i: u32) {
         let c = &mut self.children[i as usize];
@@ -518,21 +669,21 @@ fn run_on_three_hosts(
     );
     let books = json(&out.join("accounting.json"));
     assert_balanced(&books);
-    let mut published = 0;
+    let mut reports = Vec::new();
     for (i, report, actor_log) in actors {
         assert!(hosts.wait(i, Duration::from_secs(30), &actor_log).success());
         let r = json(&report);
         assert!(r["published_steps"].as_u64().unwrap() > 0, "{r:#}");
-        published += r["published_steps"].as_u64().unwrap();
+        reports.push(r);
     }
-    Some(HostRun { dir, published, books })
+    // What the actors say they published is what the learner booked for each of them.
+    assert_reports_agree(&books, &reports);
+    Some(HostRun { dir, books })
 }
 
-/// What a run on three hosts leaves: its log folder, the steps its actors say they published,
-/// and the learner's books (`accounting.json`).
+/// What a run on three hosts leaves: its log folder and the learner's books (`accounting.json`).
 struct HostRun {
     dir: PathBuf,
-    published: u64,
     books: serde_json::Value,
 }
 
@@ -542,9 +693,7 @@ const ROUTER: [&str; 3] = ["router", "--listen", "tcp/0.0.0.0:7447"];
 #[test]
 fn a_run_across_three_hosts_through_a_router_finishes_with_balanced_books() {
     if let Some(r) = run_on_three_hosts("hosts", 10_000, &[], |_, _| {}) {
-        // What the actors say they published is what the learner booked.
-        let booked = r.books["accounting"]["published"]["steps"].as_u64().unwrap();
-        assert_eq!(r.published, booked, "{:#}", r.books);
+        assert_nothing_lost(&r.books);
     }
 }
 
@@ -557,11 +706,96 @@ fn a_router_killed_and_restarted_mid_run_stops_no_process_and_the_books_balance(
             hosts.start(0, &ROUTER, &dir.join("router-again.log"));
         });
         // Clients talk only through the router: they lost it and came back to the same learner.
-        // Not asserted here: that the actors' own count equals the learner's (it did not, once in
-        // 35 runs; README, Across hosts).
+        // What was lost while it was down is booked (gaps, or heads and tails from the ledgers).
         if let (Some(r), "client") = (run, mode) {
             let log = std::fs::read_to_string(r.dir.join("learner.log")).unwrap();
             assert!(log.matches("joined: actor 1").count() >= 2, "actor 1 did not come back:\n{log}");
         }
+    }
+}
+
+/// Network faults on actor 1's host C, one after another, each for a while: 5 % random packet
+/// loss both ways (iptables statistic), TCP resets (REJECT with tcp-reset) for 3 s, a 30 s
+/// partition (DROP everything: past both Zenoh's and the learner's lease, so the actor comes
+/// back as a new incarnation), and a 1 Mbit/s link (tc tbf). No process crashes, nothing
+/// corrupted is trained on, the books match the actors' reports. Prints the run's throughput
+/// under each fault.
+#[test]
+fn lossy_reset_partitioned_and_slow_links_crash_nothing_and_the_books_match() {
+    let mut figures = Vec::new();
+    let r = run_on_three_hosts("netfaults", 120_000, &[], |hosts, dir| {
+        let out = dir.join("run");
+        // The newest update's env steps and the learner's wall time at it (metrics.csv).
+        let progress = || {
+            let text = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
+            let mut rows = text.lines().map(|l| l.split(',').collect::<Vec<_>>());
+            let head = rows.next().unwrap();
+            let col = |name| head.iter().position(|h| *h == name).unwrap();
+            let (steps, wall) = (col("env_steps"), col("wall_time_s"));
+            let last = rows.next_back().unwrap();
+            (last[steps].parse::<f64>().unwrap(), last[wall].parse::<f64>().unwrap())
+        };
+        fn ipt(rule: &'static str) -> Vec<&'static str> {
+            std::iter::once("iptables").chain(rule.split(' ')).collect()
+        }
+        let link = hosts.link(2);
+        let tbf = [
+            "tc", "qdisc", "add", "dev", &link, "root", "tbf", "rate", "1mbit", "burst", "32kbit", "latency",
+            "400ms",
+        ];
+        let untbf = ["tc", "qdisc", "del", "dev", &link, "root"];
+        type Step<'a> = (&'a str, Vec<Vec<&'a str>>, u64, Vec<Vec<&'a str>>, u64);
+        let phases: Vec<Step> = vec![
+            ("no fault", vec![], 10, vec![], 0),
+            (
+                "5 % loss",
+                vec![
+                    ipt("-A INPUT -m statistic --mode random --probability 0.05 -j DROP"),
+                    ipt("-A OUTPUT -m statistic --mode random --probability 0.05 -j DROP"),
+                ],
+                15,
+                vec![ipt("-F")],
+                0,
+            ),
+            (
+                "resets",
+                vec![ipt("-A INPUT -p tcp -j REJECT --reject-with tcp-reset")],
+                3,
+                vec![ipt("-F")],
+                12,
+            ),
+            (
+                "30 s partition",
+                vec![ipt("-A INPUT -j DROP"), ipt("-A OUTPUT -j DROP")],
+                30,
+                vec![ipt("-F")],
+                15,
+            ),
+            ("1 Mbit/s link", vec![tbf.to_vec()], 15, vec![untbf.to_vec()], 0),
+        ];
+        for (name, on, secs, off, recover) in phases {
+            assert!(
+                !out.join("learner-summary.json").exists(),
+                "the run finished before the faults were done: raise its steps"
+            );
+            let start = progress();
+            on.iter().for_each(|c| hosts.exec(2, c));
+            std::thread::sleep(Duration::from_secs(secs));
+            off.iter().for_each(|c| hosts.exec(2, c));
+            std::thread::sleep(Duration::from_secs(recover));
+            let end = progress();
+            let sps = (end.0 - start.0) / (end.1 - start.1);
+            figures.push(format!("{name}: {sps:.0} env steps/s over {} s", secs + recover));
+        }
+    });
+    for f in &figures {
+        eprintln!("throughput, {f}");
+    }
+    if let Some(r) = r {
+        let books = &r.books["accounting"];
+        assert_eq!(books["undecodable"], serde_json::json!({}), "{books:#}");
+        assert_eq!(books["invalid"], serde_json::json!({}), "{books:#}");
+        let actor = std::fs::read_to_string(r.dir.join("actor-2.log")).unwrap();
+        assert!(actor.contains("goes on as incarnation"), "the partitioned actor did not come back: {actor}");
     }
 }

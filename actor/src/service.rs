@@ -8,12 +8,15 @@
 //! account for every step; a chunk is sent only within the learner's credit window.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mag_protocol::codec::DEFAULT_LIMIT;
 use mag_protocol::floats::Floats;
 use mag_protocol::keys::{Role, RunKeys};
-use mag_protocol::message::{Control, Credit, PolicyUpdate, TERMINATED, TRUNCATED, TrajectoryChunk};
+use mag_protocol::message::{
+    Control, Credit, Ledger, PolicyUpdate, StreamTally, TERMINATED, TRUNCATED, TrajectoryChunk,
+};
 use mag_protocol::snapshot::{InvalidSnapshot, PolicySnapshot, Scratch};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use mag_protocol::stats::mean_or_nan;
@@ -76,6 +79,10 @@ struct ActorMetrics {
     chunks: u64,
     episodes: u64,
     captures: u64,
+    /// Policies fetched from `policy/latest` because a credit showed a newer version than the
+    /// broadcasts had brought (a lost broadcast).
+    policy_fetches: u64,
+    leases_expired: u64,
     sps: f64,
     /// Mean return of the episodes finished since the previous metrics (NaN: none).
     episodic_return: f64,
@@ -92,6 +99,12 @@ pub struct ActorReport {
     pub published_chunks: u64,
     pub published_episodes: u64,
     pub captures: u64,
+    pub policy_fetches: u64,
+    /// Times the learner's lease on this actor expired, each ending an incarnation.
+    pub leases_expired: u64,
+    /// Per environment stream of the last incarnation: what it published (its ledger). The
+    /// `published_*` counts are their sums.
+    pub streams: Vec<StreamTally>,
 }
 
 /// One environment's chunk stream.
@@ -103,13 +116,119 @@ struct Stream {
     chunk: TrajectoryChunk,
 }
 
+impl Stream {
+    fn tally(&self, env: usize) -> StreamTally {
+        StreamTally { env: env as u32, chunks: self.seq, steps: self.steps, episodes: self.episodes }
+    }
+}
+
+fn ledger(run: &str, actor: u32, incarnation: u64, last: bool, streams: &[Stream]) -> Ledger {
+    Ledger {
+        run: run.to_owned(),
+        actor,
+        incarnation,
+        last,
+        streams: streams.iter().enumerate().map(|(i, s)| s.tally(i)).collect(),
+    }
+}
+
+/// The learner's policy version as credits show it, and since when this actor has held an older
+/// one: the broadcast it missed is fetched once it is a second late (a broadcast in flight
+/// usually arrives before).
+#[derive(Default)]
+struct Behind {
+    learner_version: u64,
+    since: Option<Instant>,
+}
+
+impl Behind {
+    fn credit(&mut self, c: &Credit) {
+        self.learner_version = self.learner_version.max(c.policy_version);
+    }
+
+    /// Whether to fetch the current policy now.
+    fn due(&mut self, held: u64) -> bool {
+        if self.learner_version <= held {
+            self.since = None;
+            return false;
+        }
+        let since = *self.since.get_or_insert_with(Instant::now);
+        since.elapsed() > Duration::from_secs(1)
+    }
+}
+
 #[derive(Default)]
 struct Totals {
     steps: u64,
     chunks: u64,
     episodes: u64,
     captures: u64,
+    policy_fetches: u64,
+    leases_expired: u64,
     returns: Vec<f64>,
+}
+
+/// One incarnation of the actor: its member token, environments and chunk streams. A process
+/// start begins one; so does an expired lease.
+struct Life {
+    incarnation: u64,
+    _token: transport::LivelinessToken,
+    venv: VecEnv<AuvEnv>,
+    rng: ChaCha8Rng,
+    streams: Vec<Stream>,
+    /// Return so far of each environment's episode.
+    running: Vec<f64>,
+}
+
+impl Life {
+    async fn begin(
+        session: &transport::Session,
+        a: &ActorSettings,
+        id: u32,
+        model: &Arc<AuvModel>,
+    ) -> Result<Self, ActorError> {
+        let incarnation = mag_protocol::keys::incarnation();
+        let token = transport::declare_token(session, a.keys.member(Role::Actor, id, incarnation)).await?;
+        let k = a.envs as usize;
+        let seed = mag_protocol::seeds::actor(a.seed, id, incarnation);
+        let venv = VecEnv::new((0..k).map(|_| AuvEnv::new(model.clone(), Mode::Training)).collect(), seed)?;
+        let streams = (0..k)
+            .map(|i| Stream {
+                seq: 0,
+                steps: 0,
+                episodes: 0,
+                until_seq: a.window,
+                chunk: empty_chunk(a.keys.run(), id, incarnation, i as u32),
+            })
+            .collect();
+        Ok(Self {
+            incarnation,
+            _token: token,
+            venv,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            streams,
+            running: vec![0.0; k],
+        })
+    }
+}
+
+/// What a control message means for this actor incarnation.
+enum Told {
+    Stop(String),
+    Expired,
+    Nothing,
+}
+
+impl Told {
+    fn of(m: Result<Control, mag_protocol::codec::CodecError>, id: u32, incarnation: u64) -> Self {
+        match m {
+            Ok(Control::Stop { reason }) => Told::Stop(reason),
+            Ok(Control::LeaseExpired { actor, incarnation: i }) if actor == id && i == incarnation => {
+                Told::Expired
+            }
+            _ => Told::Nothing,
+        }
+    }
 }
 
 fn empty_chunk(run: &str, actor: u32, incarnation: u64, env: u32) -> TrajectoryChunk {
@@ -179,38 +298,27 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
     }
     let keys = a.keys.clone();
     let run = keys.run().to_owned();
-    let incarnation = mag_protocol::keys::incarnation();
-    let id = a.id.unwrap_or(incarnation as u32 & 0x7fff_ffff);
+    let id = a.id.unwrap_or(mag_protocol::keys::incarnation() as u32 & 0x7fff_ffff);
     let session = transport::open(&a.transport).await?;
-    let _token = transport::declare_token(&session, keys.member(Role::Actor, id, incarnation)).await?;
     let traj = Publisher::<TrajectoryChunk>::declare(&session, keys.trajectory(id)).await?;
     let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Actor, id)).await?;
     let policies = Subscriber::<PolicyUpdate>::declare(&session, keys.policy(), 4, DEFAULT_LIMIT).await?;
     let credits = Subscriber::<Credit>::declare(&session, keys.credit(id), 1024, 4096).await?;
-    let control = Subscriber::<Control>::declare(&session, keys.control(), 4, 4096).await?;
+    let ledgers = Publisher::<Ledger>::declare(&session, keys.ledger(id)).await?;
+    let control = Subscriber::<Control>::declare(&session, keys.control(), 16, 4096).await?;
 
     let Some(mut policy) = fetch_policy(&session, &keys.policy_latest(), &run, &mut shutdown).await? else {
         return Ok(());
     };
-    tracing::info!(
-        "actor {} (incarnation {incarnation:016x}) starts with policy version {}",
-        id,
-        policy.version
-    );
     let k = a.envs as usize;
     let model = AuvModel::new(&a.scene);
-    let seed = mag_protocol::seeds::actor(a.seed, id, incarnation);
-    let mut venv = VecEnv::new((0..k).map(|_| AuvEnv::new(model.clone(), Mode::Training)).collect(), seed)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut streams: Vec<Stream> = (0..k)
-        .map(|i| Stream {
-            seq: 0,
-            steps: 0,
-            episodes: 0,
-            until_seq: a.window,
-            chunk: empty_chunk(&run, id, incarnation, i as u32),
-        })
-        .collect();
+    let mut life = Life::begin(&session, &a, id, &model).await?;
+    tracing::info!(
+        "actor {} (incarnation {:016x}) starts with policy version {}",
+        id,
+        life.incarnation,
+        policy.version
+    );
     let (od, ad) = (AUV_OBS_DIM, AUV_ACT_DIM);
     let mut raw = vec![0.0; k * policy.out_width()];
     let mut actions = vec![0.0; k * ad];
@@ -218,17 +326,18 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
     let mut obs_before = Vec::with_capacity(k * od);
     let mut log_probs = vec![0.0f32; k];
     let mut totals = Totals::default();
-    let mut running = vec![0.0f64; k];
     let mut reported_returns = 0;
     let started = Instant::now();
     let mut last_metrics = Instant::now();
     let mut stop_reason = None;
+    let mut behind = Behind::default();
+    let mut expired = false;
 
     'run: loop {
         // One chunk's worth of steps for every environment.
         for _ in 0..a.chunk_steps {
             obs_before.clear();
-            obs_before.extend_from_slice(venv.obs());
+            obs_before.extend_from_slice(life.venv.obs());
             raw.resize(k * policy.out_width(), 0.0);
             policy.head_outputs(&obs_before, &mut raw, &mut scratch);
             let ow = policy.out_width();
@@ -236,12 +345,12 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
                 log_probs[i] = policy.sample_from(
                     &raw[i * ow..(i + 1) * ow],
                     &mut actions[i * ad..(i + 1) * ad],
-                    &mut rng,
+                    &mut life.rng,
                 );
             }
-            venv.step(&actions)?;
-            for (i, s) in streams.iter_mut().enumerate() {
-                let step = venv.steps()[i];
+            life.venv.step(&actions)?;
+            for (i, s) in life.streams.iter_mut().enumerate() {
+                let step = life.venv.steps()[i];
                 let c = &mut s.chunk;
                 c.obs.0.extend_from_slice(&obs_before[i * od..(i + 1) * od]);
                 c.actions.0.extend_from_slice(&actions[i * ad..(i + 1) * ad]);
@@ -255,63 +364,77 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
                     0
                 };
                 c.flags.push(flags);
-                running[i] += f64::from(step.reward);
+                life.running[i] += f64::from(step.reward);
                 if flags != 0 {
-                    c.final_obs.0.extend_from_slice(venv.final_obs(i));
-                    totals.returns.push(running[i]);
+                    c.final_obs.0.extend_from_slice(life.venv.final_obs(i));
+                    totals.returns.push(life.running[i]);
                     totals.captures += u64::from(step.terminated && step.reward > 0.0);
-                    running[i] = 0.0;
+                    life.running[i] = 0.0;
                 }
             }
         }
         // Publish every stream's chunk within its credit window.
-        for i in 0..k {
+        'publish: for i in 0..k {
+            let mut idle_seconds = 0;
             loop {
                 while let Some(r) = credits.try_recv() {
                     if let Ok(c) = r.message
-                        && c.incarnation == incarnation
+                        && c.incarnation == life.incarnation
                         && (c.env as usize) < k
                     {
-                        let s = &mut streams[c.env as usize];
+                        let s = &mut life.streams[c.env as usize];
                         s.until_seq = s.until_seq.max(c.until_seq);
+                        behind.credit(&c);
                     }
                 }
-                if streams[i].seq < streams[i].until_seq {
+                if life.streams[i].seq < life.streams[i].until_seq {
                     break;
                 }
                 tokio::select! {
                     r = credits.recv() => {
                         if let Ok(c) = r?.message
-                            && c.incarnation == incarnation
+                            && c.incarnation == life.incarnation
                             && (c.env as usize) < k
                         {
-                            let s = &mut streams[c.env as usize];
+                            let s = &mut life.streams[c.env as usize];
                             s.until_seq = s.until_seq.max(c.until_seq);
+                            behind.credit(&c);
                         }
                     }
-                    _ = tokio::time::sleep(Duration::from_secs(3)) => {
-                        // The learner may have restarted and lost our stream: one more chunk
-                        // lets it see us and send credit again.
-                        streams[i].until_seq = streams[i].seq + 1;
+                    _ = tokio::time::sleep(Duration::from_secs(1)) => {
+                        // The ledger doubles as a heartbeat: the learner's lease on a waiting
+                        // actor stays renewed.
+                        ledgers.put(&ledger(&run, id, life.incarnation, false, &life.streams)).await?;
+                        idle_seconds += 1;
+                        if idle_seconds >= 3 {
+                            // The learner may have restarted and lost our stream: one more chunk
+                            // lets it see us and send credit again.
+                            life.streams[i].until_seq = life.streams[i].seq + 1;
+                        }
                     }
                     // A learner that has stopped grants no more credit: without this an actor
                     // waited 3 s per stream and sent chunks that trailed everyone's leaving.
-                    r = control.recv() => {
-                        if let Ok(Control::Stop { reason }) = r?.message {
+                    r = control.recv() => match Told::of(r?.message, id, life.incarnation) {
+                        Told::Stop(reason) => {
                             stop_reason = Some(reason);
                             break 'run;
                         }
-                    }
+                        Told::Expired => {
+                            expired = true;
+                            break 'publish;
+                        }
+                        Told::Nothing => {}
+                    },
                     _ = shutdown.changed() => break 'run,
                 }
             }
-            let s = &mut streams[i];
-            let mut c = std::mem::replace(&mut s.chunk, empty_chunk(&run, id, incarnation, i as u32));
+            let s = &mut life.streams[i];
+            let mut c = std::mem::replace(&mut s.chunk, empty_chunk(&run, id, life.incarnation, i as u32));
             c.seq = s.seq;
             c.first_step = s.steps;
             c.first_episode = s.episodes;
             c.policy_version = policy.version;
-            c.next_obs = Floats(venv.obs()[i * od..(i + 1) * od].to_vec());
+            c.next_obs = Floats(life.venv.obs()[i * od..(i + 1) * od].to_vec());
             let (n, eps) = (c.steps() as u64, c.flags.iter().filter(|f| **f != 0).count() as u64);
             traj.put(&c).await?;
             s.seq += 1;
@@ -337,11 +460,67 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
                 Err(e) => tracing::warn!("undecodable policy update: {e}"),
             }
         }
-        if let Some(r) = control.try_recv()
-            && let Ok(Control::Stop { reason }) = r.message
-        {
-            stop_reason = Some(reason);
-            break 'run;
+        if behind.due(policy.version) {
+            let key = keys.policy_latest();
+            match transport::query::<PolicyUpdate, PolicyUpdate>(
+                &session,
+                &key,
+                None,
+                Duration::from_secs(2),
+                DEFAULT_LIMIT,
+            )
+            .await?
+            {
+                Some(Ok(u))
+                    if u.run == run
+                        && u.snapshot.version > policy.version
+                        && u.snapshot.validate().is_ok()
+                        && ShapeMismatch::check(&u.snapshot, od, ad).is_ok() =>
+                {
+                    tracing::info!(
+                        "actor {id} missed the broadcast of policy {}; fetched version {}",
+                        behind.learner_version,
+                        u.snapshot.version
+                    );
+                    policy = u.snapshot;
+                    totals.policy_fetches += 1;
+                }
+                _ => tracing::warn!("actor {id}: fetching the policy the credits announce failed; retrying"),
+            }
+            behind.since = None;
+        }
+        while let Some(r) = control.try_recv() {
+            match Told::of(r.message, id, life.incarnation) {
+                Told::Stop(reason) => {
+                    stop_reason = Some(reason);
+                    break 'run;
+                }
+                Told::Expired => expired = true,
+                Told::Nothing => {}
+            }
+        }
+        if std::mem::take(&mut expired) {
+            // Frozen past the learner's lease (SIGSTOP, a long partition): what this incarnation
+            // holds belongs to streams the learner has closed. Its streams end here; a new
+            // incarnation starts from fresh episodes with the current policy.
+            tracing::warn!(
+                "actor {id}: the learner's lease on incarnation {:016x} expired; discarding what it held",
+                life.incarnation
+            );
+            ledgers.put(&ledger(&run, id, life.incarnation, true, &life.streams)).await?;
+            let Some(p) = fetch_policy(&session, &keys.policy_latest(), &run, &mut shutdown).await? else {
+                break 'run;
+            };
+            policy = p;
+            life = Life::begin(&session, &a, id, &model).await?;
+            behind = Behind::default();
+            totals.leases_expired += 1;
+            tracing::info!(
+                "actor {id} goes on as incarnation {:016x} with policy version {}",
+                life.incarnation,
+                policy.version
+            );
+            continue 'run;
         }
         if *shutdown.borrow() {
             break 'run;
@@ -351,30 +530,39 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
             let m = ActorMetrics {
                 role: "actor",
                 id,
-                incarnation: format!("{incarnation:016x}"),
+                incarnation: format!("{:016x}", life.incarnation),
                 env_steps: totals.steps,
                 chunks: totals.chunks,
                 episodes: totals.episodes,
                 captures: totals.captures,
+                policy_fetches: totals.policy_fetches,
+                leases_expired: totals.leases_expired,
                 sps: totals.steps as f64 / started.elapsed().as_secs_f64(),
                 episodic_return: mean_or_nan(totals.returns[reported_returns..].iter().copied()),
                 policy_version: policy.version,
             };
             reported_returns = totals.returns.len();
             metrics.put(&m).await?;
+            ledgers.put(&ledger(&run, id, life.incarnation, false, &life.streams)).await?;
         }
     }
     if let Some(reason) = &stop_reason {
         tracing::info!("actor {} stops: {reason}", id);
     }
+    // The streams end here: the learner books what it has not received of them as lost.
+    ledgers.put(&ledger(&run, id, life.incarnation, true, &life.streams)).await?;
     if let Some(path) = &a.report {
+        let streams: Vec<StreamTally> = life.streams.iter().enumerate().map(|(i, s)| s.tally(i)).collect();
         let report = ActorReport {
             id,
-            incarnation: format!("{incarnation:016x}"),
-            published_steps: totals.steps,
-            published_chunks: totals.chunks,
-            published_episodes: totals.episodes,
+            incarnation: format!("{:016x}", life.incarnation),
+            published_steps: streams.iter().map(|t| t.steps).sum(),
+            published_chunks: streams.iter().map(|t| t.chunks).sum(),
+            published_episodes: streams.iter().map(|t| t.episodes).sum(),
             captures: totals.captures,
+            policy_fetches: totals.policy_fetches,
+            leases_expired: totals.leases_expired,
+            streams,
         };
         mag_protocol::run_dir::write_json(path, &report)?;
     }

@@ -18,9 +18,11 @@
 use serde::Serialize;
 use serde::de::DeserializeOwned;
 
-/// The protocol version this build speaks. Bump it on any change of a message or of the
-/// observation layout.
-pub const PROTOCOL_VERSION: u16 = 2;
+/// The protocol version this build speaks and writes. Bump it on any change of a message or of
+/// the observation layout, and raise the [`Message::SINCE`] of the messages that changed.
+///
+/// 3: `Credit` carries the learner's policy version; `Ledger`; `Control::LeaseExpired`.
+pub const PROTOCOL_VERSION: u16 = 3;
 /// Bodies larger than this are refused unless a caller gives another limit (bytes).
 pub const DEFAULT_LIMIT: usize = 64 << 20;
 /// Size of the envelope header (bytes).
@@ -41,11 +43,15 @@ pub enum Kind {
     Control = 7,
     PolicySnapshot = 8,
     Credit = 9,
+    Ledger = 10,
 }
 
 /// A message type and its kind.
 pub trait Message: Serialize + DeserializeOwned {
     const KIND: Kind;
+    /// The oldest protocol version whose encoding of this message this build reads: the one
+    /// since which its layout has not changed (policy files of version 2 still load).
+    const SINCE: u16;
 }
 
 /// Why bytes did not decode into the expected message.
@@ -117,6 +123,7 @@ pub fn encode<M: Message>(msg: &M) -> Result<Vec<u8>, CodecError> {
 }
 
 struct Header {
+    version: u16,
     kind: u8,
     len: usize,
     crc: u32,
@@ -132,21 +139,20 @@ fn header(bytes: &[u8]) -> Result<Header, CodecError> {
     if &bytes[..4] != MAGIC {
         return Err(CodecError::BadMagic);
     }
-    let version = u16::from_le_bytes([bytes[4], bytes[5]]);
-    if version != PROTOCOL_VERSION {
-        return Err(CodecError::UnsupportedVersion { found: version, supported: PROTOCOL_VERSION });
-    }
     if bytes[7] != 0 {
         return Err(CodecError::Reserved { found: bytes[7] });
     }
     let len = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize;
     let crc = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]);
-    Ok(Header { kind: bytes[6], len, crc })
+    Ok(Header { version: u16::from_le_bytes([bytes[4], bytes[5]]), kind: bytes[6], len, crc })
 }
 
 /// Decodes a message of type `M`, refusing bodies over `limit` bytes.
 pub fn decode_with_limit<M: Message>(bytes: &[u8], limit: usize) -> Result<M, CodecError> {
     let h = header(bytes)?;
+    if !(M::SINCE..=PROTOCOL_VERSION).contains(&h.version) {
+        return Err(CodecError::UnsupportedVersion { found: h.version, supported: PROTOCOL_VERSION });
+    }
     if h.kind != M::KIND as u8 {
         return Err(CodecError::WrongKind { expected: M::KIND, found: h.kind });
     }

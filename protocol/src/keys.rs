@@ -4,6 +4,8 @@
 //! | key | what travels on it |
 //! |---|---|
 //! | `mag/<run>/traj/<actor>` | trajectory chunks from one actor process |
+//! | `mag/<run>/credit/<actor>` | the learner's credits for that actor's streams |
+//! | `mag/<run>/ledger/<actor>` | that actor's ledger: what it says it published |
 //! | `mag/<run>/policy` | policy updates broadcast by the learner |
 //! | `mag/<run>/policy/latest` | queryable: the learner's current policy |
 //! | `mag/<run>/disc/score` | queryable: the discriminator scores a batch of steps |
@@ -87,6 +89,16 @@ impl RunKeys {
     /// Credits for one actor's trajectory streams.
     pub fn credit(&self, actor: u32) -> String {
         format!("{}/credit/{actor}", self.prefix)
+    }
+
+    /// Ledgers of one actor (what it says it published).
+    pub fn ledger(&self, actor: u32) -> String {
+        format!("{}/ledger/{actor}", self.prefix)
+    }
+
+    /// Ledgers of every actor (subscription).
+    pub fn ledgers(&self) -> String {
+        format!("{}/ledger/*", self.prefix)
     }
 
     /// Policy updates.

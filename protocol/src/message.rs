@@ -216,6 +216,33 @@ pub struct Credit {
     pub incarnation: u64,
     pub env: u32,
     pub until_seq: u64,
+    /// The learner's policy version when it granted: an actor holding an older one has missed
+    /// a broadcast and fetches the current policy.
+    pub policy_version: u64,
+}
+
+/// What one environment stream of an actor has published: the actor's own count, against which
+/// the learner's books are checked. `chunks` is the next chunk's `seq`, so the stream's first
+/// chunk is the one with `seq` 0 and its last the one with `seq` `chunks - 1`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct StreamTally {
+    pub env: u32,
+    pub chunks: u64,
+    pub steps: u64,
+    /// Finished episodes (terminated or truncated).
+    pub episodes: u64,
+}
+
+/// An actor's ledger: per stream what it has published so far. Sent once a second, and with
+/// `last` when the actor leaves (told to stop, or shut down): its streams end there, and what a
+/// learner has not received of them by then was lost at their tail.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Ledger {
+    pub run: String,
+    pub actor: u32,
+    pub incarnation: u64,
+    pub last: bool,
+    pub streams: Vec<StreamTally>,
 }
 
 /// Control of a whole run.
@@ -223,24 +250,31 @@ pub struct Credit {
 pub enum Control {
     /// Every process finishes what it is doing and exits.
     Stop { reason: String },
+    /// The learner heard nothing from this actor incarnation for longer than its lease and
+    /// dropped it: the actor discards what it holds, fetches the current policy and goes on
+    /// under a new incarnation. Sent again whenever a chunk of the dropped incarnation arrives.
+    LeaseExpired { actor: u32, incarnation: u64 },
 }
 
-/// Ties each message type to its envelope kind.
+/// Ties each message type to its envelope kind and the protocol version its layout dates from.
 macro_rules! kinds {
-    ($($ty:ty => $kind:ident),* $(,)?) => {
+    ($($ty:ty => $kind:ident since $since:literal),* $(,)?) => {
         $(impl Message for $ty {
             const KIND: Kind = Kind::$kind;
+            const SINCE: u16 = $since;
         })*
     };
 }
 
 kinds! {
-    TrajectoryChunk => Trajectory,
-    PolicyUpdate => PolicyUpdate,
-    ScoreRequest => ScoreRequest,
-    ScoreReply => ScoreReply,
-    Hello => Hello,
-    Rejection => Rejection,
-    Control => Control,
-    Credit => Credit,
+    TrajectoryChunk => Trajectory since 2,
+    PolicyUpdate => PolicyUpdate since 2,
+    ScoreRequest => ScoreRequest since 2,
+    ScoreReply => ScoreReply since 2,
+    Hello => Hello since 2,
+    Rejection => Rejection since 2,
+    // Version 3 added a variant: a version 2 body (a stop) still reads the same.
+    Control => Control since 2,
+    Credit => Credit since 3,
+    Ledger => Ledger since 3,
 }

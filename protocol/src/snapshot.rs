@@ -68,6 +68,7 @@ pub struct PolicySnapshot {
 
 impl Message for PolicySnapshot {
     const KIND: Kind = Kind::PolicySnapshot;
+    const SINCE: u16 = 2;
 }
 
 /// A snapshot whose parts do not fit together.

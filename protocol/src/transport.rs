@@ -16,7 +16,7 @@ use std::time::Duration;
 
 pub use zenoh::Session;
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};
-use zenoh::liveliness::LivelinessToken;
+pub use zenoh::liveliness::LivelinessToken;
 use zenoh::qos::CongestionControl;
 use zenoh::query::{Query, Queryable};
 use zenoh::sample::{Sample, SampleKind};

@@ -158,9 +158,12 @@ fn a_huge_length_inside_the_body_is_a_body_error_not_an_allocation() {
 
 #[test]
 fn an_older_protocol_version_is_refused_with_both_versions_named() {
-    let mut bytes = codec::encode(&Control::Stop { reason: "x".into() }).unwrap();
+    // Credits changed in version 3: one written by version 2 is refused, naming both.
+    let credit =
+        Credit { run: "r".into(), actor: 1, incarnation: 2, env: 0, until_seq: 9, policy_version: 4 };
+    let mut bytes = codec::encode(&credit).unwrap();
     bytes[4..6].copy_from_slice(&(PROTOCOL_VERSION - 1).to_le_bytes());
-    let err = codec::decode::<Control>(&bytes).unwrap_err();
+    let err = codec::decode::<Credit>(&bytes).unwrap_err();
     assert_eq!(
         err,
         CodecError::UnsupportedVersion { found: PROTOCOL_VERSION - 1, supported: PROTOCOL_VERSION }
@@ -169,6 +172,14 @@ fn an_older_protocol_version_is_refused_with_both_versions_named() {
     assert!(
         text.contains(&(PROTOCOL_VERSION - 1).to_string()) && text.contains(&PROTOCOL_VERSION.to_string())
     );
+    // A stop has read the same since version 2; version 1 and a newer build's are refused.
+    let mut bytes = codec::encode(&Control::Stop { reason: "x".into() }).unwrap();
+    bytes[4..6].copy_from_slice(&2u16.to_le_bytes());
+    assert_eq!(codec::decode::<Control>(&bytes).unwrap(), Control::Stop { reason: "x".into() });
+    for v in [1, PROTOCOL_VERSION + 1] {
+        bytes[4..6].copy_from_slice(&v.to_le_bytes());
+        assert!(matches!(codec::decode::<Control>(&bytes), Err(CodecError::UnsupportedVersion { .. })));
+    }
 }
 
 #[test]

@@ -36,6 +36,10 @@ pub struct LearnerArgs {
     /// Seconds to wait for the discriminator before warning again.
     #[arg(long, default_value_t = 10)]
     pub discriminator_timeout: u64,
+    /// Seconds an actor may stay silent before the learner drops it (its lease); it then goes
+    /// on under a new incarnation. Must exceed the actors' 3 s credit probe.
+    #[arg(long, default_value_t = 10.0)]
+    pub lease: f64,
 }
 
 pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
@@ -57,6 +61,10 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         credit_window: a.credit_window,
         sample_only: a.sample_only,
         discriminator_timeout: Duration::from_secs(a.discriminator_timeout),
+        lease: Duration::try_from_secs_f64(a.lease)
+            .ok()
+            .filter(|l| *l > Duration::from_secs(3))
+            .with_context(|| format!("--lease {}: seconds above 3 (the actors' credit probe)", a.lease))?,
     };
     Ok(service::run(settings, net::shutdown_signal()).await?)
 }

@@ -5,6 +5,7 @@
 pub mod actor;
 pub mod discriminator;
 pub mod learner;
+pub mod ledger;
 pub mod monitor;
 pub mod net;
 pub mod router;

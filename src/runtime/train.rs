@@ -21,6 +21,7 @@ use nix::sys::prctl;
 use nix::sys::signal::{self, Signal};
 use nix::unistd::Pid;
 
+use super::ledger::ReportCheck;
 use super::net;
 use crate::run_config::{Overrides, RunConfig};
 use crate::summary::{Evaluation, Restarts, RunSummary, RuntimeReport};
@@ -60,6 +61,9 @@ pub struct TrainArgs {
     /// Steps per evaluation episode.
     #[arg(long, default_value_t = 2000)]
     pub eval_steps: u32,
+    /// Seconds an actor may stay silent before the learner drops it (`mag learner --lease`).
+    #[arg(long, default_value_t = 10.0)]
+    pub lease: f64,
 }
 
 /// A supervised child process.
@@ -145,6 +149,13 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     let run_dir = RunDir::new(&out);
     let logs = run_dir.logs();
     std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+    // Reports of an earlier `mag train` in this folder are of actors this run's books never saw.
+    match std::fs::remove_dir_all(run_dir.actors()) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+            return Err(e).with_context(|| format!("clearing {}", run_dir.actors().display()));
+        }
+        _ => {}
+    }
     std::fs::create_dir_all(run_dir.actors())
         .with_context(|| format!("creating {}", run_dir.actors().display()))?;
     let config_path = run_dir.config();
@@ -169,7 +180,14 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         v.extend_from_slice(extra);
         v
     };
-    let mut learner_args = common(&[s("--out"), out.display().to_string(), s("--listen"), endpoint.clone()]);
+    let mut learner_args = common(&[
+        s("--out"),
+        out.display().to_string(),
+        s("--listen"),
+        endpoint.clone(),
+        s("--lease"),
+        a.lease.to_string(),
+    ]);
     if a.sample_only {
         learner_args.push(s("--sample-only"));
     }
@@ -329,11 +347,20 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
 
     let training = run_dir::read_json::<TrainingSummary>(&run_dir.learner_summary())
         .with_context(|| format!("the learner wrote no summary; see {}", learner.log.display()))?;
-    let accounting = run_dir::read_json::<BooksReport>(&run_dir.accounting())
+    let mut accounting = run_dir::read_json::<BooksReport>(&run_dir.accounting())
         .with_context(|| format!("the learner wrote no books; see {}", learner.log.display()))?;
+    let actor_reports = ReportCheck::of(&run_dir.actors(), &accounting.accounting)?;
+    for d in &actor_reports.disagreements {
+        eprintln!(
+            "mag train: actor {} ({}) says it published {:?}, the learner booked {:?}",
+            d.actor, d.incarnation, d.actor_says, d.learner_booked
+        );
+    }
+    accounting.balanced &= actor_reports.agrees();
     let mut summary = RunSummary::new(&cfg, training);
     summary.runtime = Some(RuntimeReport {
         accounting,
+        actor_reports,
         actors: cfg.actors,
         restarts: Restarts {
             learner: learner.restarts,

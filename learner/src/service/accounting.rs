@@ -1,15 +1,23 @@
 //! The learner's books: every chunk of every actor stream it sees is consumed, dropped as stale,
 //! dropped as invalid (by reason), counted after the stop, or, where the sequence has a gap,
 //! counted as lost, in chunks, steps and finished episodes. Chunks carry their stream's step
-//! and episode counts, so a gap's loss is known exactly and the books balance:
-//! published = consumed + stale + invalid + lost + after_stop.
+//! and episode counts, so a gap's loss is known exactly; the actors' ledgers say what each
+//! stream published in all, so a loss at a stream's head (before the first chunk seen) or tail
+//! (after the last one received) is booked too, when the books close. They balance:
+//! published = consumed + stale + invalid + lost + expired + after_stop + before_start.
 //!
-//! The books of one learner process start at the first chunk it sees of each stream (a
-//! restarted learner keeps its own books; what came before belongs to its predecessor).
+//! That balance is bookkeeping; the check that can fail is against the actors' own word:
+//! every stream whose actor sent its last ledger must end with exactly the chunks, steps and
+//! episodes the ledger states (`disagreeing_streams`), and `mag train` compares each actor's
+//! report file with `published_by_actor`.
+//!
+//! The books of one learner process start at the first chunk it sees of each stream: a
+//! resumed learner books what came before as `before_start` (its predecessor's), a fresh one as
+//! lost at the head.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 
-use mag_protocol::message::TrajectoryChunk;
+use mag_protocol::message::{Ledger, StreamTally, TrajectoryChunk};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -32,6 +40,19 @@ impl Counts {
         self.chunks += o.chunks;
         self.steps += o.steps;
         self.episodes += o.episodes;
+    }
+
+    fn of_tally(t: &StreamTally) -> Self {
+        Self { chunks: t.chunks, steps: t.steps, episodes: t.episodes }
+    }
+
+    /// What `self` has beyond `o`, field by field (zero where it has less).
+    fn beyond(self, o: Counts) -> Self {
+        Self {
+            chunks: self.chunks.saturating_sub(o.chunks),
+            steps: self.steps.saturating_sub(o.steps),
+            episodes: self.episodes.saturating_sub(o.episodes),
+        }
     }
 }
 
@@ -58,14 +79,19 @@ pub enum Verdict {
     Invalid(String),
     /// Already seen (replayed or reordered): outside the balance, counted apart.
     Duplicate,
+    /// Of an actor incarnation whose lease expired.
+    Expired,
     AfterStop,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Position {
-    next_seq: u64,
-    next_step: u64,
-    next_episode: u64,
+/// One stream as the books know it.
+#[derive(Debug, Clone, Default, PartialEq)]
+struct Stream {
+    /// Where the next chunk starts (seq, steps, episodes); `None` until a chunk is seen.
+    next: Option<Counts>,
+    /// The actor's newest ledger entry for the stream, and whether it was its last.
+    tally: Option<Counts>,
+    last: bool,
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -76,17 +102,57 @@ pub struct Accounting {
     pub invalid: BTreeMap<String, Counts>,
     /// The invalid chunks again, per actor id and reason: which actor sends what.
     pub invalid_by_actor: BTreeMap<u32, BTreeMap<String, Counts>>,
+    /// Lost in transit, in all: in gaps, at streams' heads and at their tails.
     pub lost: Counts,
+    /// Of `lost`: before the first chunk a fresh learner saw of a stream.
+    pub lost_head: Counts,
+    /// Of `lost`: after the last chunk received of a stream, up to its actor's ledger.
+    pub lost_tail: Counts,
+    /// Before the first chunk a resumed learner saw of a stream: its predecessor's, or sent
+    /// while no learner ran.
+    pub before_start: Counts,
+    /// Of actor incarnations whose lease had expired (frozen, or cut off, past the lease).
+    pub expired: Counts,
+    pub leases_expired: usize,
     pub after_stop: Counts,
     pub duplicates: Counts,
     /// Messages on the trajectory key that did not decode, by reason.
     pub undecodable: BTreeMap<String, u64>,
     pub streams: usize,
+    /// Streams whose actor sent its last ledger (it left cleanly).
+    pub streams_ended: usize,
+    /// Streams that ended their actor's last ledger with other counts than the books: a chunk
+    /// booked that the actor did not publish, or counts that do not add up. Zero, or a bug.
+    pub disagreeing_streams: usize,
+    /// `published` per actor id and incarnation (hex), for comparing with each actor's report.
+    pub published_by_actor: BTreeMap<u32, BTreeMap<String, Counts>>,
     #[serde(skip)]
-    positions: HashMap<(u32, u64, u32), Position>,
+    positions: HashMap<(u32, u64, u32), Stream>,
+    #[serde(skip)]
+    expired_incarnations: HashSet<(u32, u64)>,
+    #[serde(skip)]
+    resumed: bool,
+    #[serde(skip)]
+    closed: bool,
 }
 
 impl Accounting {
+    /// Books of a learner that resumed from a checkpoint (`resumed`) or started fresh.
+    pub fn new(resumed: bool) -> Self {
+        Self { resumed, ..Self::default() }
+    }
+
+    /// Adds to `published` (and to the actor's share of it) what the books learnt was sent.
+    fn publish(&mut self, actor: u32, incarnation: u64, c: Counts) {
+        self.published.add(c);
+        self.published_by_actor
+            .entry(actor)
+            .or_default()
+            .entry(format!("{incarnation:016x}"))
+            .or_default()
+            .add(c);
+    }
+
     /// Books a decoded chunk and says what to do with it. `problem` is the reason it failed
     /// validation, if it did; `stale` whether its policy is too old; `stopped` whether training
     /// has ended.
@@ -98,41 +164,30 @@ impl Accounting {
         stopped: bool,
     ) -> Verdict {
         let counts = Counts::of(c);
-        let stream = (c.actor, c.incarnation, c.env);
-        match self.positions.get_mut(&stream) {
-            Some(p) if c.seq < p.next_seq => {
+        let at = Counts { chunks: c.seq, steps: c.first_step, episodes: c.first_episode };
+        let stream = self.positions.entry((c.actor, c.incarnation, c.env)).or_default();
+        let missed = match stream.next {
+            Some(next) if c.seq < next.chunks => {
                 self.duplicates.add(counts);
                 return Verdict::Duplicate;
             }
-            Some(p) => {
-                if c.seq > p.next_seq {
-                    let lost = Counts {
-                        chunks: c.seq - p.next_seq,
-                        steps: c.first_step.saturating_sub(p.next_step),
-                        episodes: c.first_episode.saturating_sub(p.next_episode),
-                    };
-                    self.lost.add(lost);
-                    self.published.add(lost);
-                }
-                *p = Position {
-                    next_seq: c.seq + 1,
-                    next_step: c.first_step + counts.steps,
-                    next_episode: c.first_episode + counts.episodes,
-                };
-            }
+            Some(next) => Some(at.beyond(next)),
+            None => None,
+        };
+        let mut after = at;
+        after.add(counts);
+        let first = stream.next.replace(after).is_none();
+        match missed {
+            Some(gap) => self.lost.add(gap),
+            None if self.resumed => self.before_start.add(at),
             None => {
-                self.streams += 1;
-                self.positions.insert(
-                    stream,
-                    Position {
-                        next_seq: c.seq + 1,
-                        next_step: c.first_step + counts.steps,
-                        next_episode: c.first_episode + counts.episodes,
-                    },
-                );
+                self.lost.add(at);
+                self.lost_head.add(at);
             }
         }
-        self.published.add(counts);
+        self.streams += usize::from(first);
+        self.publish(c.actor, c.incarnation, missed.unwrap_or(at));
+        self.publish(c.actor, c.incarnation, counts);
         if let Some(reason) = problem {
             self.invalid.entry(reason.to_owned()).or_default().add(counts);
             self.invalid_by_actor
@@ -142,6 +197,9 @@ impl Accounting {
                 .or_default()
                 .add(counts);
             Verdict::Invalid(reason.to_owned())
+        } else if self.is_expired(c.actor, c.incarnation) {
+            self.expired.add(counts);
+            Verdict::Expired
         } else if stopped {
             self.after_stop.add(counts);
             Verdict::AfterStop
@@ -151,6 +209,72 @@ impl Accounting {
         } else {
             self.consumed.add(counts);
             Verdict::Consume
+        }
+    }
+
+    /// Notes an actor's ledger. Ledgers travel apart from chunks and may be reordered: the one
+    /// with the most chunks per stream stands, and a last one stays last.
+    pub fn ledger(&mut self, l: &Ledger) {
+        for t in &l.streams {
+            let stream = self.positions.entry((l.actor, l.incarnation, t.env)).or_default();
+            let tally = Counts::of_tally(t);
+            if stream.tally.is_none_or(|old| tally.chunks >= old.chunks) {
+                stream.tally = Some(tally);
+            }
+            stream.last |= l.last;
+        }
+    }
+
+    /// Drops an actor incarnation whose lease expired: what it sends from now on is booked as
+    /// expired, never trained on, and the books do not wait for it. False if it already was.
+    pub fn expire(&mut self, actor: u32, incarnation: u64) -> bool {
+        let new = self.expired_incarnations.insert((actor, incarnation));
+        self.leases_expired += usize::from(new);
+        new
+    }
+
+    pub fn is_expired(&self, actor: u32, incarnation: u64) -> bool {
+        self.expired_incarnations.contains(&(actor, incarnation))
+    }
+
+    /// Whether every stream of these actor incarnations has sent its last ledger and had every
+    /// chunk it states received: the learner then has all it will get from them.
+    pub fn settled(&self, live: impl Fn(u32, u64) -> bool) -> bool {
+        self.positions.iter().all(|(&(actor, incarnation, _), s)| {
+            !live(actor, incarnation)
+                || self.is_expired(actor, incarnation)
+                || (s.last && s.tally.zip(s.next).is_some_and(|(t, n)| n.chunks >= t.chunks))
+        })
+    }
+
+    /// Closes the books at the end of a run: what each stream's newest ledger states beyond
+    /// the chunks received is lost at its tail (a stream never seen at all is lost at its
+    /// head); a stream whose last ledger disagrees with the books is counted.
+    pub fn close(&mut self) {
+        if std::mem::replace(&mut self.closed, true) {
+            return;
+        }
+        let mut tails = Vec::new();
+        for (&(actor, incarnation, _), s) in &self.positions {
+            let Some(tally) = s.tally else { continue };
+            let next = s.next.unwrap_or_default();
+            tails.push((actor, incarnation, tally.beyond(next), s.next.is_none()));
+            self.streams_ended += usize::from(s.last);
+            let agrees = if next.chunks == tally.chunks {
+                next == tally
+            } else {
+                next.beyond(tally) == Counts::default()
+            };
+            self.disagreeing_streams += usize::from(s.last && !agrees);
+        }
+        for (actor, incarnation, tail, unseen) in tails {
+            self.lost.add(tail);
+            if unseen {
+                self.lost_head.add(tail);
+            } else {
+                self.lost_tail.add(tail);
+            }
+            self.publish(actor, incarnation, tail);
         }
     }
 
@@ -167,16 +291,19 @@ impl Accounting {
         *self.undecodable.entry(reason.to_owned()).or_default() += 1;
     }
 
-    /// published == consumed + stale + invalid + lost + after_stop, in chunks, steps and episodes.
+    /// published == consumed + stale + invalid + lost + expired + after_stop + before_start, in
+    /// chunks, steps and episodes, and no stream disagrees with its actor's last ledger.
     pub fn balanced(&self) -> bool {
         let mut sum = self.consumed;
         sum.add(self.stale);
         sum.add(self.lost);
         sum.add(self.after_stop);
+        sum.add(self.before_start);
+        sum.add(self.expired);
         for c in self.invalid.values() {
             sum.add(*c);
         }
-        sum == self.published
+        sum == self.published && self.disagreeing_streams == 0
     }
 }
 
@@ -185,6 +312,16 @@ mod tests {
     use mag_protocol::floats::Floats;
 
     use super::*;
+
+    fn ledger(env: u32, chunks: u64, steps: u64, episodes: u64, last: bool) -> Ledger {
+        Ledger {
+            run: "r".into(),
+            actor: 1,
+            incarnation: 7,
+            last,
+            streams: vec![StreamTally { env, chunks, steps, episodes }],
+        }
+    }
 
     fn chunk(seq: u64, first_step: u64, first_episode: u64, done_at: Option<usize>) -> TrajectoryChunk {
         let mut flags = vec![0u8; 4];
@@ -214,7 +351,7 @@ mod tests {
 
     #[test]
     fn gaps_stale_invalid_and_duplicates_are_booked_and_the_books_balance() {
-        let mut a = Accounting::default();
+        let mut a = Accounting::new(false);
         assert_eq!(a.admit(&chunk(0, 0, 0, None), None, false, false), Verdict::Consume);
         assert_eq!(a.admit(&chunk(1, 4, 0, Some(2)), None, true, false), Verdict::Stale);
         // Chunks 2 and 3 (8 steps, one episode) never arrive.
@@ -228,6 +365,72 @@ mod tests {
         assert_eq!(a.published, Counts { chunks: 6, steps: 24, episodes: 3 });
         assert_eq!(a.duplicates.chunks, 1);
         assert_eq!(a.invalid_by_actor[&1]["non_finite"], Counts { chunks: 1, steps: 4, episodes: 0 });
+        assert!(a.balanced(), "{a:?}");
+    }
+
+    #[test]
+    fn losses_at_a_streams_head_and_tail_are_booked_from_the_actors_ledger() {
+        let mut a = Accounting::new(false);
+        // Chunk 0 (4 steps) is lost; 1 and 2 arrive; the actor's last ledger says 5 chunks,
+        // 20 steps, 1 episode: chunks 3 and 4 were lost at the tail.
+        a.admit(&chunk(1, 4, 0, None), None, false, false);
+        a.admit(&chunk(2, 8, 0, None), None, false, false);
+        assert!(!a.settled(|_, _| true), "no last ledger yet");
+        assert!(a.settled(|_, _| false), "an actor that left without a ledger is not waited for");
+        a.ledger(&ledger(0, 5, 20, 1, true));
+        // An older ledger arriving late does not lower what the actor said.
+        a.ledger(&ledger(0, 2, 8, 0, false));
+        assert!(!a.settled(|_, _| true), "chunks 3 and 4 have not arrived");
+        a.close();
+        a.close();
+        assert_eq!(a.lost_head, Counts { chunks: 1, steps: 4, episodes: 0 });
+        assert_eq!(a.lost_tail, Counts { chunks: 2, steps: 8, episodes: 1 });
+        assert_eq!(a.published, Counts { chunks: 5, steps: 20, episodes: 1 });
+        assert_eq!(a.published_by_actor[&1]["0000000000000007"], a.published);
+        assert_eq!((a.streams_ended, a.disagreeing_streams), (1, 0));
+        assert!(a.balanced(), "{a:?}");
+    }
+
+    #[test]
+    fn a_stream_the_actor_says_it_did_not_publish_unbalances_the_books() {
+        let mut a = Accounting::new(false);
+        a.admit(&chunk(0, 0, 0, None), None, false, false);
+        a.admit(&chunk(1, 4, 0, None), None, false, false);
+        // The actor says one chunk of 4 steps: the books hold one more than it published.
+        a.ledger(&ledger(0, 1, 4, 0, true));
+        a.close();
+        assert_eq!(a.disagreeing_streams, 1);
+        assert!(!a.balanced());
+        // Equal chunk counts with other step counts disagree too.
+        let mut b = Accounting::new(false);
+        b.admit(&chunk(0, 0, 0, None), None, false, false);
+        b.ledger(&ledger(0, 1, 5, 0, true));
+        b.close();
+        assert!(!b.balanced(), "{b:?}");
+    }
+
+    #[test]
+    fn a_resumed_learner_books_a_streams_earlier_chunks_as_its_predecessors() {
+        let mut a = Accounting::new(true);
+        a.admit(&chunk(3, 12, 1, None), None, false, false);
+        a.ledger(&ledger(0, 4, 16, 1, true));
+        a.close();
+        assert_eq!(a.before_start, Counts { chunks: 3, steps: 12, episodes: 1 });
+        assert_eq!(a.lost, Counts::default());
+        assert!(a.settled(|_, _| true) && a.balanced(), "{a:?}");
+    }
+
+    #[test]
+    fn an_expired_incarnation_is_booked_apart_and_not_waited_for() {
+        let mut a = Accounting::new(false);
+        a.admit(&chunk(0, 0, 0, None), None, false, false);
+        assert!(a.expire(1, 7) && !a.expire(1, 7));
+        assert_eq!(a.admit(&chunk(1, 4, 0, Some(1)), None, false, false), Verdict::Expired);
+        assert!(a.settled(|_, _| true), "an expired incarnation's last ledger is not waited for");
+        a.ledger(&ledger(0, 2, 8, 1, true));
+        a.close();
+        assert_eq!(a.expired, Counts { chunks: 1, steps: 4, episodes: 1 });
+        assert_eq!(a.leases_expired, 1);
         assert!(a.balanced(), "{a:?}");
     }
 }

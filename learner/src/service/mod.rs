@@ -24,7 +24,7 @@ use mag_protocol::checkpoint::CheckpointError;
 use mag_protocol::codec::DEFAULT_LIMIT;
 use mag_protocol::expert::ExpertSet;
 use mag_protocol::keys::{Role, RunKeys};
-use mag_protocol::message::{Control, Credit, PolicyUpdate, TrajectoryChunk};
+use mag_protocol::message::{Control, Credit, Ledger, PolicyUpdate, TrajectoryChunk};
 use mag_protocol::run_dir::{self, RunDir};
 use mag_protocol::snapshot::SnapshotFileError;
 use mag_protocol::transport::{
@@ -57,6 +57,8 @@ pub struct LearnerSettings {
     pub sample_only: bool,
     /// How long one score query waits for the discriminator before warning again.
     pub discriminator_timeout: Duration,
+    /// An actor incarnation silent for longer than this is dropped (see [`Leases`]).
+    pub lease: Duration,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -113,6 +115,25 @@ fn live_members(live: &Live) -> usize {
     live.lock().expect("members lock").values().filter(|v| **v).count()
 }
 
+/// The (id, incarnation) of every actor that is a member now.
+fn live_actors(live: &Live, keys: &RunKeys) -> std::collections::HashSet<(u32, u64)> {
+    let live = live.lock().expect("members lock");
+    live.iter()
+        .filter(|(_, alive)| **alive)
+        .filter_map(|(k, _)| match keys.parse_member(k) {
+            Some((Role::Actor, id, inc)) => Some((id, inc)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// What the ingest loop woke up for.
+enum Wake {
+    Chunk(transport::Received<TrajectoryChunk>),
+    Ledger(transport::Received<Ledger>),
+    Tick,
+}
+
 pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Result<(), ServiceError> {
     let keys = s.keys.clone();
     let incarnation = mag_protocol::keys::incarnation();
@@ -122,6 +143,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
 
     let ckdir = s.run_dir.checkpoints(s.trainer.method.kind());
     let resumed = ckdir.resume("learner")?;
+    let mut books = Accounting::new(resumed.is_some());
     let (od, ad) = s.dims;
     let trainer = Trainer::new(s.trainer.clone(), od, ad, s.expert.as_ref(), resumed.as_ref())?;
     let first = PolicyUpdate { run: keys.run().to_owned(), snapshot: trainer.snapshot()? };
@@ -186,20 +208,21 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
     // Ingest: decode, validate, book, grant credit, forward.
     let traj =
         Subscriber::<TrajectoryChunk>::declare(&session, keys.trajectories(), 256, DEFAULT_LIMIT).await?;
+    let ledgers = Subscriber::<Ledger>::declare(&session, keys.ledgers(), 256, 1 << 20).await?;
     let control = Publisher::<Control>::declare(&session, keys.control()).await?;
     let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Learner, 0)).await?;
     let mut credit_pubs: HashMap<u32, Publisher<Credit>> = HashMap::new();
-    let mut books = Accounting::default();
     let mut stopped = false;
     let mut stop_sent_at: Option<Instant> = None;
+    let mut leases = Leases::new(s.lease);
     let mut last_metrics = Instant::now();
-    let mut last_chunk = Instant::now();
     loop {
-        let msg = tokio::select! {
-            r = traj.recv() => Some(r?),
-            _ = done_rx.changed() => None,
-            _ = shutdown.changed() => None,
-            _ = tokio::time::sleep(Duration::from_millis(500)) => None,
+        let wake = tokio::select! {
+            r = traj.recv() => Wake::Chunk(r?),
+            r = ledgers.recv() => Wake::Ledger(r?),
+            _ = done_rx.changed() => Wake::Tick,
+            _ = shutdown.changed() => Wake::Tick,
+            _ = tokio::time::sleep(Duration::from_millis(500)) => Wake::Tick,
         };
         if (*done_rx.borrow() || *shutdown.borrow() || stopped) && stop_sent_at.is_none() {
             // The trainer is done (or, on Ctrl-C / SIGTERM, saves and exits): stop taking work,
@@ -210,8 +233,16 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
             }
             stop_sent_at = Some(Instant::now());
         }
-        if let Some(r) = msg {
-            last_chunk = Instant::now();
+        for (actor, inc) in leases.expired(&mut books, stopped) {
+            tracing::warn!(
+                "lease expired: actor {actor} ({inc:016x}) silent for over {:?}; its streams are closed",
+                s.lease
+            );
+            control.put(&Control::LeaseExpired { actor, incarnation: inc }).await?;
+        }
+        if let Wake::Ledger(r) = wake {
+            on_ledger(r, &keys, &mut books, &mut leases);
+        } else if let Wake::Chunk(r) = wake {
             match r.message {
                 Err(e) => books.undecodable(e.reason()),
                 Ok(c) => {
@@ -222,13 +253,33 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
                     };
                     let current = policy_rx.borrow().snapshot.version;
                     let stale = c.policy_version + s.max_policy_lag < current;
-                    let verdict = books.admit(&c, problem.as_deref(), stale, stopped);
-                    if matches!(verdict, Verdict::Consume | Verdict::Stale) {
-                        grant(&session, &keys, &mut credit_pubs, &c, s.credit_window).await?;
+                    if problem.is_none() {
+                        leases.heard(c.actor, c.incarnation, &books);
                     }
-                    if verdict == Verdict::Consume && chunk_tx.send(c).await.is_err() {
-                        // The trainer has ended; what is left is booked after the stop.
-                        stopped = true;
+                    let verdict = books.admit(&c, problem.as_deref(), stale, stopped);
+                    if verdict == Verdict::Expired && leases.remind(c.actor, c.incarnation) {
+                        let notice = Control::LeaseExpired { actor: c.actor, incarnation: c.incarnation };
+                        control.put(&notice).await?;
+                    }
+                    if matches!(verdict, Verdict::Consume | Verdict::Stale) {
+                        grant(&session, &keys, &mut credit_pubs, &c, s.credit_window, current).await?;
+                    }
+                    if verdict == Verdict::Consume {
+                        // While the trainer is busy the channel is full; ledgers, the actors'
+                        // heartbeats, are still heard meanwhile, so no lease ends for that.
+                        loop {
+                            tokio::select! {
+                                permit = chunk_tx.reserve() => {
+                                    match permit {
+                                        Ok(p) => p.send(c),
+                                        // The trainer has ended; what is left is booked after the stop.
+                                        Err(_) => stopped = true,
+                                    }
+                                    break;
+                                }
+                                r = ledgers.recv() => on_ledger(r?, &keys, &mut books, &mut leases),
+                            }
+                        }
                     }
                 }
             }
@@ -245,16 +296,11 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
             metrics.put(&doc).await?;
         }
         if let Some(t) = stop_sent_at {
-            // Drain what the actors still send after the stop, until they have left and nothing
-            // has arrived for a while (their last chunks may trail their leaving).
-            let actors_left = !live
-                .lock()
-                .expect("members lock")
-                .iter()
-                .any(|(k, alive)| *alive && k.contains("/member/actor/"));
-            let quiet = last_chunk.elapsed() > Duration::from_millis(700);
-            if (actors_left && quiet && t.elapsed() > Duration::from_millis(500))
-                || t.elapsed() > Duration::from_secs(10)
+            // Drain what the actors still send after the stop, until every actor still a member
+            // has sent its last ledger and every chunk it states has arrived (or 10 s: what is
+            // missing then is booked lost at the tail).
+            let members = live_actors(&live, &keys);
+            if books.settled(|id, inc| members.contains(&(id, inc))) || t.elapsed() > Duration::from_secs(10)
             {
                 break;
             }
@@ -263,6 +309,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
     drop(chunk_tx);
     let unused = trainer_thread.await.map_err(|e| ServiceError::Thread(e.to_string()))??;
     books.unused(unused);
+    books.close();
     run_dir::write_json(&s.run_dir.accounting(), &BooksReport::of(&books))?;
     tracing::info!(
         "accounting balanced: {} ({} steps published, {} consumed)",
@@ -274,12 +321,93 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
     Ok(())
 }
 
+/// The learner's leases on actor incarnations: each is renewed by every chunk or ledger heard
+/// from it (an actor sends its ledger at least once a second, also while it waits for credit);
+/// one silent for longer than the lease is expired in the books and told so. A pause of the
+/// learner process itself (SIGSTOP, or a machine too loaded to run it) is seen by a task that
+/// ticks every 100 ms: after one, leases count from its end.
+struct Leases {
+    lease: Duration,
+    heard: HashMap<(u32, u64), Instant>,
+    reminded: HashMap<(u32, u64), Instant>,
+    paused_until: Arc<Mutex<Instant>>,
+}
+
+impl Leases {
+    fn new(lease: Duration) -> Self {
+        let paused_until = Arc::new(Mutex::new(Instant::now()));
+        let seen = paused_until.clone();
+        tokio::spawn(async move {
+            let mut last = Instant::now();
+            loop {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+                let now = Instant::now();
+                if now.duration_since(last) > Duration::from_secs(1) {
+                    *seen.lock().expect("pause lock") = now;
+                }
+                last = now;
+            }
+        });
+        Self { lease, heard: HashMap::new(), reminded: HashMap::new(), paused_until }
+    }
+
+    fn heard(&mut self, actor: u32, incarnation: u64, books: &Accounting) {
+        if !books.is_expired(actor, incarnation) {
+            self.heard.insert((actor, incarnation), Instant::now());
+        }
+    }
+
+    /// Incarnations whose lease ended now (none after the stop: actors are leaving anyway).
+    fn expired(&mut self, books: &mut Accounting, stopped: bool) -> Vec<(u32, u64)> {
+        if stopped {
+            return Vec::new();
+        }
+        let paused_until = *self.paused_until.lock().expect("pause lock");
+        let ended: Vec<_> = self
+            .heard
+            .iter()
+            .filter(|(_, t)| (**t).max(paused_until).elapsed() > self.lease)
+            .map(|(k, _)| *k)
+            .collect();
+        for k in &ended {
+            self.heard.remove(k);
+            books.expire(k.0, k.1);
+            self.reminded.insert(*k, Instant::now());
+        }
+        ended
+    }
+
+    /// Whether to tell an expired incarnation again that it is (at most once a second).
+    fn remind(&mut self, actor: u32, incarnation: u64) -> bool {
+        let now = Instant::now();
+        let last = self.reminded.entry((actor, incarnation)).or_insert(now - Duration::from_secs(2));
+        let due = now.duration_since(*last) >= Duration::from_secs(1);
+        if due {
+            *last = now;
+        }
+        due
+    }
+}
+
+/// Books an actor's ledger, which also renews its lease.
+fn on_ledger(r: transport::Received<Ledger>, keys: &RunKeys, books: &mut Accounting, leases: &mut Leases) {
+    match r.message {
+        Ok(l) if l.run == keys.run() => {
+            leases.heard(l.actor, l.incarnation, books);
+            books.ledger(&l);
+        }
+        Ok(l) => tracing::warn!("ledger of another run '{}' on our key; ignored", l.run),
+        Err(e) => tracing::warn!("undecodable ledger: {e}"),
+    }
+}
+
 async fn grant(
     session: &Session,
     keys: &RunKeys,
     pubs: &mut HashMap<u32, Publisher<Credit>>,
     c: &TrajectoryChunk,
     window: u64,
+    policy_version: u64,
 ) -> Result<(), TransportError> {
     if let std::collections::hash_map::Entry::Vacant(e) = pubs.entry(c.actor) {
         e.insert(Publisher::declare(session, keys.credit(c.actor)).await?);
@@ -290,6 +418,7 @@ async fn grant(
         incarnation: c.incarnation,
         env: c.env,
         until_seq: c.seq + 1 + window,
+        policy_version,
     };
     pubs[&c.actor].put(&credit).await?;
     Ok(())

@@ -1,0 +1,107 @@
+//! The actor service against a stand-in learner on loopback Zenoh: what an actor does with what
+//! only a learner can tell it.
+
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use mag_actor::scene::Scene;
+use mag_actor::service::{self, ActorReport, ActorSettings};
+use mag_protocol::codec::DEFAULT_LIMIT;
+use mag_protocol::floats::Floats;
+use mag_protocol::keys::RunKeys;
+use mag_protocol::message::{Credit, PolicyUpdate, TrajectoryChunk};
+use mag_protocol::snapshot::{Activation, Head, PolicySnapshot};
+use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+use mag_protocol::transport::{self, Publisher, Server, Subscriber, TransportConfig};
+
+fn snapshot(version: u64) -> PolicySnapshot {
+    let mut s = PolicySnapshot {
+        version,
+        obs_dim: AUV_OBS_DIM as u32,
+        act_dim: AUV_ACT_DIM as u32,
+        hidden: vec![8],
+        activation: Activation::Tanh,
+        head: Head::Gaussian,
+        obs_mean: Floats(vec![0.0; AUV_OBS_DIM]),
+        obs_std: Floats(vec![1.0; AUV_OBS_DIM]),
+        obs_clip: 5.0,
+        weights: Floats(vec![]),
+        log_std: Floats(vec![0.0; AUV_ACT_DIM]),
+    };
+    s.weights = Floats(vec![0.01; s.parameter_count()]);
+    s
+}
+
+/// The learner's broadcast of version 7 never reaches the actor; its credits say 7. The actor
+/// fetches the policy and its chunks are soon produced with version 7.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_broadcast_the_actor_missed_is_noticed_from_the_credits_and_fetched() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let learner = transport::open(&TransportConfig { listen: vec![endpoint.clone()], ..Default::default() })
+        .await
+        .unwrap();
+    let keys = RunKeys::new("missed").unwrap();
+    let current = Arc::new(Mutex::new(snapshot(1)));
+    let server = Server::declare(&learner, keys.policy_latest(), 8).await.unwrap();
+    let serving = current.clone();
+    tokio::spawn(async move {
+        while let Ok(q) = server.next().await {
+            let snapshot = serving.lock().unwrap().clone();
+            let _ = transport::reply(q, &PolicyUpdate { run: "missed".into(), snapshot }).await;
+        }
+    });
+    let chunks = Subscriber::<TrajectoryChunk>::declare(&learner, keys.trajectories(), 256, DEFAULT_LIMIT)
+        .await
+        .unwrap();
+    let credits = Publisher::<Credit>::declare(&learner, keys.credit(0)).await.unwrap();
+
+    let dir = std::env::temp_dir().join(format!("mag-actor-missed-{}", std::process::id()));
+    let report = dir.join("actor-0.json");
+    let settings = ActorSettings {
+        scene: Scene::load("scene1").unwrap().auv().unwrap().clone(),
+        seed: 1,
+        id: Some(0),
+        envs: 2,
+        chunk_steps: 16,
+        window: 4,
+        report: Some(report.clone()),
+        transport: TransportConfig { connect: vec![endpoint], ..Default::default() },
+        keys: keys.clone(),
+    };
+    let (stop, stop_rx) = tokio::sync::watch::channel(false);
+    let actor = tokio::spawn(service::run(settings, stop_rx));
+
+    let mut seen = 0;
+    let caught_up = tokio::time::timeout(Duration::from_secs(30), async {
+        loop {
+            let c = chunks.recv().await.unwrap().message.unwrap();
+            seen += 1;
+            if seen == 10 {
+                // A new policy the actor is never sent: only the credits tell of it.
+                *current.lock().unwrap() = snapshot(7);
+            }
+            let version = current.lock().unwrap().version;
+            if c.policy_version == 7 {
+                return seen;
+            }
+            let credit = Credit {
+                run: "missed".into(),
+                actor: 0,
+                incarnation: c.incarnation,
+                env: c.env,
+                until_seq: c.seq + 5,
+                policy_version: version,
+            };
+            credits.put(&credit).await.unwrap();
+        }
+    })
+    .await;
+    stop.send(true).unwrap();
+    actor.await.unwrap().unwrap();
+    let n = caught_up.expect("the actor never acted with the version its credits announced");
+    assert!(n > 10, "version 7 before it existed");
+    let r: ActorReport = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert!(r.policy_fetches >= 1, "{r:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
