@@ -194,20 +194,26 @@ fn eval_takes_a_policy_file_and_refuses_one_of_another_shape() {
     assert!(!o.status.success() && t.contains("bad.mag") && t.contains("5 observations"), "{t}");
 }
 
+/// A small PPO run on the pendulum that checkpoints after every 512-step update: `steps` env
+/// steps, two hidden layers of `width`.
+fn pendulum_ppo(dir: &Path, steps: u64, width: u32) -> PathBuf {
+    let cfg = dir.join("ppo.toml");
+    let text = format!(
+        "algorithm = \"ppo\"\nscene = \"pendulum\"\nsteps = {steps}\nenvs = 2\ncheckpoint_every = 1\n\
+         [ppo]\nbuffer_size = 512\nbatch_size = 64\nepochs = 4\n[ppo.policy]\nhidden = [{width}, {width}]\n\
+         [ppo.critic]\nhidden = [{width}, {width}]\n"
+    );
+    std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
 /// `mag learn` killed with SIGKILL as a real process, then started again on its folder, ends
 /// with the same policy bytes as a run never interrupted (exact resume through the checkpoint).
 #[test]
 fn mag_learn_killed_and_resumed_ends_with_the_weights_of_an_uninterrupted_run() {
     use std::time::{Duration, Instant};
     let dir = scratch("kill-learn");
-    let cfg = dir.join("ppo.toml");
-    std::fs::write(
-        &cfg,
-        "algorithm = \"ppo\"\nscene = \"pendulum\"\nsteps = 30000\nenvs = 2\ncheckpoint_every = 1\n\
-         [ppo]\nbuffer_size = 512\nbatch_size = 64\nepochs = 4\n[ppo.policy]\nhidden = [32, 32]\n\
-         [ppo.critic]\nhidden = [32, 32]\n",
-    )
-    .unwrap();
+    let cfg = pendulum_ppo(&dir, 30_000, 32);
     let learn = |out: &Path| {
         Command::new(env!("CARGO_BIN_EXE_mag"))
             .args(["learn", "--config", cfg.to_str().unwrap(), "--eval-episodes", "0", "--out"])
@@ -252,14 +258,7 @@ fn a_checkpoint_save_that_fails_or_is_killed_leaves_the_previous_one_to_resume_f
         return;
     }
     let dir = scratch("ckpt-faults");
-    let cfg = dir.join("ppo.toml");
-    std::fs::write(
-        &cfg,
-        "algorithm = \"ppo\"\nscene = \"pendulum\"\nsteps = 4096\nenvs = 2\ncheckpoint_every = 1\n\
-         [ppo]\nbuffer_size = 512\nbatch_size = 64\nepochs = 2\n[ppo.policy]\nhidden = [16, 16]\n\
-         [ppo.critic]\nhidden = [16, 16]\n",
-    )
-    .unwrap();
+    let cfg = pendulum_ppo(&dir, 4096, 16);
     let learn = ["learn", "--config", cfg.to_str().unwrap(), "--eval-episodes", "0", "--out"];
     let straight = dir.join("straight");
     let o = Command::new(env!("CARGO_BIN_EXE_mag")).args(learn).arg(&straight).output().unwrap();

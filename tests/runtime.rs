@@ -362,7 +362,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
 }
 
 #[test]
-fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_the_run_goes_on() {
+fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_of_another_scene_is_refused() {
     use mag_protocol::floats::Floats;
     use mag_protocol::message::TrajectoryChunk;
     use mag_protocol::transport::{self, Publisher, TransportConfig};
@@ -428,7 +428,30 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_the_run_goes_on() {
         }
         transport::close(session, Duration::from_secs(3)).await.unwrap();
     });
+    // An actor of another scene joins: its handshake fails, naming the field, and it exits.
+    let other = dir.join("scene2.toml");
+    let text = std::fs::read_to_string(&cfg).unwrap().replace("scene = \"scene1\"", "scene = \"scene2\"");
+    std::fs::write(&other, text).unwrap();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let o = Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args([
+            "actor",
+            "--id",
+            "9",
+            "--run",
+            run,
+            "--config",
+            other.to_str().unwrap(),
+            "--connect",
+            &endpoint,
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && text.contains("config_hash differs"), "{text}");
     finish(child, Duration::from_secs(240));
+    let learner = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
+    assert!(learner.contains("refused actor 9 ") && learner.contains("config_hash differs"), "{learner}");
     let s = summary(&out);
     assert_eq!(s["finished"], serde_json::json!(true));
     let a = &s["accounting"]["accounting"];
@@ -798,4 +821,173 @@ fn lossy_reset_partitioned_and_slow_links_crash_nothing_and_the_books_match() {
         let actor = std::fs::read_to_string(r.dir.join("actor-2.log")).unwrap();
         assert!(actor.contains("goes on as incarnation"), "the partitioned actor did not come back: {actor}");
     }
+}
+
+/// One run of the chaos test: README's router setup on loopback (router; learner,
+/// discriminator and three actors as clients through it), `steps` of MAG, with random faults
+/// every 8 to 15 s when `chaos`: an actor killed (and started again), an actor stopped for 15 s
+/// (past its lease), the discriminator killed (started again 1 s later), the router killed
+/// (started again 2 s later). Returns the books, the faults and MAG's tracking distance d (m)
+/// over 20 test episodes.
+fn chaos_run(name: &str, steps: u64, chaos: bool) -> (serde_json::Value, Vec<String>, f64) {
+    use nix::sys::signal::Signal;
+    use rand::{Rng, SeedableRng};
+    let dir = scratch(name);
+    let cfg = config(&dir, steps);
+    let out = dir.join("run");
+    std::fs::create_dir_all(&out).unwrap();
+    let demo = Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args(["demo", "--scene", "scene1", "--episodes", "4", "--seed", "7", "--out"])
+        .arg(out.join("expert.magdemo"))
+        .output()
+        .unwrap();
+    assert!(demo.status.success(), "{}", String::from_utf8_lossy(&demo.stderr));
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let (cfg, o) = (cfg.to_str().unwrap().to_owned(), out.to_str().unwrap().to_owned());
+    let client = |role: &str| -> Vec<String> {
+        [role, "--run", name, "--config", &cfg, "--connect", &endpoint, "--mode", "client"]
+            .map(String::from)
+            .to_vec()
+    };
+    let mut args: Vec<Vec<String>> = vec![
+        ["router", "--listen", &endpoint].map(String::from).to_vec(),
+        [client("learner"), vec!["--out".into(), o.clone()]].concat(),
+        [client("discriminator"), vec!["--out".into(), o.clone()]].concat(),
+    ];
+    for i in 0..3 {
+        let report = dir.join(format!("actor-{i}.json")).to_str().unwrap().to_owned();
+        args.push([client("actor"), vec!["--id".into(), i.to_string(), "--report".into(), report]].concat());
+    }
+    let start = |i: usize| {
+        let log =
+            std::fs::OpenOptions::new().create(true).append(true).open(dir.join(format!("{i}.log"))).unwrap();
+        Command::new(env!("CARGO_BIN_EXE_mag"))
+            .args(&args[i])
+            .stdout(log.try_clone().unwrap())
+            .stderr(log)
+            .spawn()
+            .unwrap()
+    };
+    let mut procs: Vec<Child> = (0..args.len()).map(start).collect();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let mut faults = Vec::new();
+    let began = Instant::now();
+    let mut next_fault = Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Some(st) = procs[1].try_wait().unwrap() {
+            assert!(st.success(), "the learner failed; see {}", dir.join("1.log").display());
+            break;
+        }
+        assert!(began.elapsed() < Duration::from_secs(1800), "the run did not end in 30 min");
+        // Restart what crashed (the supervisor's job, as `mag train` does it).
+        for i in [0, 2, 3, 4, 5] {
+            if let Some(st) = procs[i].try_wait().unwrap() {
+                assert!(i != 0 || !st.success(), "the router exited on its own");
+                if !st.success() {
+                    procs[i] = start(i);
+                }
+            }
+        }
+        if chaos && Instant::now() >= next_fault {
+            let pid = |p: &Child| p.id() as i32;
+            let actor = 3 + rng.random_range(0..3usize);
+            match rng.random_range(0..4) {
+                0 => {
+                    kill(pid(&procs[actor]));
+                    procs[actor].wait().unwrap();
+                    procs[actor] = start(actor);
+                    faults.push(format!(
+                        "{:.0} s: actor {} killed",
+                        began.elapsed().as_secs_f64(),
+                        actor - 3
+                    ));
+                }
+                1 => {
+                    signal(pid(&procs[actor]), Signal::SIGSTOP);
+                    std::thread::sleep(Duration::from_secs(15));
+                    signal(pid(&procs[actor]), Signal::SIGCONT);
+                    faults.push(format!(
+                        "{:.0} s: actor {} stopped 15 s",
+                        began.elapsed().as_secs_f64(),
+                        actor - 3
+                    ));
+                }
+                2 => {
+                    kill(pid(&procs[2]));
+                    procs[2].wait().unwrap();
+                    std::thread::sleep(Duration::from_secs(1));
+                    procs[2] = start(2);
+                    faults.push(format!("{:.0} s: discriminator killed", began.elapsed().as_secs_f64()));
+                }
+                _ => {
+                    kill(pid(&procs[0]));
+                    procs[0].wait().unwrap();
+                    std::thread::sleep(Duration::from_secs(2));
+                    procs[0] = start(0);
+                    faults.push(format!("{:.0} s: router killed", began.elapsed().as_secs_f64()));
+                }
+            }
+            next_fault = Instant::now() + Duration::from_secs(rng.random_range(8..=15));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    let mut reports = Vec::new();
+    for (i, p) in procs.iter_mut().enumerate().skip(3) {
+        let t = Instant::now();
+        while p.try_wait().unwrap().is_none() {
+            assert!(t.elapsed() < Duration::from_secs(30), "actor {} did not leave", i - 3);
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        if let Ok(text) = std::fs::read_to_string(dir.join(format!("actor-{}.json", i - 3))) {
+            reports.push(serde_json::from_str(&text).unwrap());
+        }
+    }
+    for p in procs.iter_mut().take(3) {
+        let _ = p.kill();
+        let _ = p.wait();
+    }
+    let books = json(&out.join("accounting.json"));
+    assert_balanced(&books);
+    assert_reports_agree(&books, &reports);
+    let eval = dir.join("eval.json");
+    let e = Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args(["eval", "--scene", "scene1", "--episodes", "20", "--policy"])
+        .arg(out.join("policy.magpol"))
+        .arg("--json")
+        .arg(&eval)
+        .output()
+        .unwrap();
+    assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
+    let d = json(&eval)["pooled"]["mean_distance"].as_f64().unwrap();
+    (books, faults, d)
+}
+
+/// The chaos run: random kills and stops of actors, the discriminator and the router through a
+/// whole MAG run, against the same run without faults. The books match the actors' reports and
+/// MAG's d is within 1.3 times the calm run's. About 15 minutes; `MAG_CHAOS_STEPS` (default
+/// 200 000) sets the length: `cargo test --release --test runtime -- --ignored chaos --nocapture`.
+#[test]
+#[ignore = "a long run; docs/reliability.md gives its last figures"]
+fn chaos_leaves_the_books_matching_and_tracking_within_1_3_times_a_calm_run() {
+    let steps = std::env::var("MAG_CHAOS_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(200_000);
+    let (calm_books, _, calm) = chaos_run("calm", steps, false);
+    let (books, faults, d) = chaos_run("chaos", steps, true);
+    for f in &faults {
+        eprintln!("fault at {f}");
+    }
+    let counts = |b: &serde_json::Value| {
+        let a = &b["accounting"];
+        format!(
+            "published {} steps, consumed {}, lost {}, expired {}, leases expired {}",
+            a["published"]["steps"],
+            a["consumed"]["steps"],
+            a["lost"]["steps"],
+            a["expired"]["steps"],
+            a["leases_expired"]
+        )
+    };
+    eprintln!("calm: d = {calm:.2} m; {}", counts(&calm_books));
+    eprintln!("chaos: d = {d:.2} m after {} faults; {}", faults.len(), counts(&books));
+    assert!(d <= 1.3 * calm, "d {d:.2} m under chaos, {calm:.2} m calm");
 }

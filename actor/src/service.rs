@@ -11,11 +11,12 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use mag_protocol::codec::DEFAULT_LIMIT;
+use mag_protocol::codec::{DEFAULT_LIMIT, PROTOCOL_VERSION};
 use mag_protocol::floats::Floats;
+use mag_protocol::handshake::{self, Refused};
 use mag_protocol::keys::{Role, RunKeys};
 use mag_protocol::message::{
-    Control, Credit, Ledger, PolicyUpdate, StreamTally, TERMINATED, TRUNCATED, TrajectoryChunk,
+    Control, Credit, Hello, Ledger, PolicyUpdate, StreamTally, TERMINATED, TRUNCATED, TrajectoryChunk,
 };
 use mag_protocol::snapshot::{InvalidSnapshot, PolicySnapshot, Scratch};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
@@ -48,6 +49,8 @@ pub struct ActorSettings {
     pub report: Option<PathBuf>,
     pub transport: TransportConfig,
     pub keys: RunKeys,
+    /// Hash of the resolved scene config (`Scene::config_hash`), checked in the handshake.
+    pub config_hash: u64,
 }
 
 /// Error policy: undecodable or foreign messages are skipped with a warning; a policy from the
@@ -67,6 +70,8 @@ pub enum ActorError {
     PolicyShape(#[from] ShapeMismatch),
     #[error(transparent)]
     Io(#[from] std::io::Error),
+    #[error("the learner refused this actor: {0}")]
+    Refused(#[from] Refused),
 }
 
 /// An actor's metrics on `metrics/actor/<id>`, once a second.
@@ -260,20 +265,9 @@ async fn fetch_policy(
     run: &str,
     shutdown: &mut watch::Receiver<bool>,
 ) -> Result<Option<PolicySnapshot>, ActorError> {
-    let mut warned = Instant::now();
     loop {
-        if *shutdown.borrow() {
-            return Ok(None);
-        }
-        match transport::query::<PolicyUpdate, PolicyUpdate>(
-            session,
-            key,
-            None,
-            Duration::from_secs(2),
-            DEFAULT_LIMIT,
-        )
-        .await?
-        {
+        match handshake::ask::<PolicyUpdate, PolicyUpdate>(session, key, None, shutdown).await? {
+            None => return Ok(None),
             Some(Ok(u)) if u.run == run => {
                 let s = u.snapshot;
                 s.validate()?;
@@ -282,11 +276,6 @@ async fn fetch_policy(
             }
             Some(Ok(u)) => tracing::warn!("policy of another run '{}' on our key; ignored", u.run),
             Some(Err(e)) => tracing::warn!("undecodable policy reply: {e}"),
-            None => {}
-        }
-        if warned.elapsed() > Duration::from_secs(10) {
-            tracing::warn!("no policy from the learner yet on {key}; still waiting");
-            warned = Instant::now();
         }
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
@@ -307,12 +296,26 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
     let ledgers = Publisher::<Ledger>::declare(&session, keys.ledger(id)).await?;
     let control = Subscriber::<Control>::declare(&session, keys.control(), 16, 4096).await?;
 
-    let Some(mut policy) = fetch_policy(&session, &keys.policy_latest(), &run, &mut shutdown).await? else {
-        return Ok(());
-    };
     let k = a.envs as usize;
     let model = AuvModel::new(&a.scene);
     let mut life = Life::begin(&session, &a, id, &model).await?;
+    let hello = Hello {
+        protocol_version: PROTOCOL_VERSION,
+        run: run.clone(),
+        role: Role::Actor,
+        id,
+        incarnation: life.incarnation,
+        obs_dim: AUV_OBS_DIM as u32,
+        act_dim: AUV_ACT_DIM as u32,
+        config_hash: a.config_hash,
+    };
+    match handshake::greet(&session, &keys.hello(), &hello, &mut shutdown).await? {
+        None => return Ok(()),
+        Some(theirs) => drop(theirs?),
+    }
+    let Some(mut policy) = fetch_policy(&session, &keys.policy_latest(), &run, &mut shutdown).await? else {
+        return Ok(());
+    };
     tracing::info!(
         "actor {} (incarnation {:016x}) starts with policy version {}",
         id,

@@ -5,11 +5,12 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use mag_actor::scene::Scene;
-use mag_actor::service::{self, ActorReport, ActorSettings};
-use mag_protocol::codec::DEFAULT_LIMIT;
+use mag_actor::service::{self, ActorError, ActorReport, ActorSettings};
+use mag_protocol::codec::{DEFAULT_LIMIT, PROTOCOL_VERSION};
 use mag_protocol::floats::Floats;
-use mag_protocol::keys::RunKeys;
-use mag_protocol::message::{Credit, PolicyUpdate, TrajectoryChunk};
+use mag_protocol::handshake::{self, Refused};
+use mag_protocol::keys::{Role, RunKeys};
+use mag_protocol::message::{Credit, Hello, PolicyUpdate, TrajectoryChunk};
 use mag_protocol::snapshot::{Activation, Head, PolicySnapshot};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use mag_protocol::transport::{self, Publisher, Server, Subscriber, TransportConfig};
@@ -32,16 +33,76 @@ fn snapshot(version: u64) -> PolicySnapshot {
     s
 }
 
+/// A stand-in learner listening on a free loopback port: it answers hellos as a learner of
+/// scene 1 would. Returns its session and endpoint.
+async fn stand_in(keys: &RunKeys) -> (transport::Session, String) {
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let config = TransportConfig { listen: vec![endpoint.clone()], ..Default::default() };
+    let learner = transport::open(&config).await.unwrap();
+    let hellos = Server::declare(&learner, keys.hello(), 8).await.unwrap();
+    let ours = Hello {
+        protocol_version: PROTOCOL_VERSION,
+        run: keys.run().to_owned(),
+        role: Role::Learner,
+        id: 0,
+        incarnation: 1,
+        obs_dim: AUV_OBS_DIM as u32,
+        act_dim: AUV_ACT_DIM as u32,
+        config_hash: Scene::load("scene1").unwrap().config_hash(),
+    };
+    tokio::spawn(async move {
+        while let Ok(q) = hellos.next().await {
+            let _ = handshake::answer(q, &ours).await;
+        }
+    });
+    (learner, endpoint)
+}
+
+/// Actor 0 of `scene`, two environments, connecting to `endpoint`.
+fn settings(
+    scene: &str,
+    endpoint: String,
+    keys: &RunKeys,
+    report: Option<std::path::PathBuf>,
+) -> ActorSettings {
+    let scene = Scene::load(scene).unwrap();
+    ActorSettings {
+        scene: scene.auv().unwrap().clone(),
+        config_hash: scene.config_hash(),
+        seed: 1,
+        id: Some(0),
+        envs: 2,
+        chunk_steps: 16,
+        window: 4,
+        report,
+        transport: TransportConfig { connect: vec![endpoint], ..Default::default() },
+        keys: keys.clone(),
+    }
+}
+
+/// An actor of another scene than the learner's ends at its handshake, with the field and both
+/// values named.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_actor_of_another_scene_is_refused_with_the_field_and_both_values_named() {
+    let keys = RunKeys::new("refused").unwrap();
+    let (_learner, endpoint) = stand_in(&keys).await;
+    let (_stop, stop_rx) = tokio::sync::watch::channel(false);
+    let run = service::run(settings("scene2", endpoint, &keys, None), stop_rx);
+    let err =
+        tokio::time::timeout(Duration::from_secs(30), run).await.expect("the handshake ends it").unwrap_err();
+    let ActorError::Refused(Refused::Rejected(r)) = &err else { panic!("{err}") };
+    let hash = |scene| format!("{:016x}", Scene::load(scene).unwrap().config_hash());
+    assert_eq!((r.field.as_str(), &r.ours, &r.theirs), ("config_hash", &hash("scene2"), &hash("scene1")));
+    assert!(err.to_string().contains("config_hash differs"), "{err}");
+}
+
 /// The learner's broadcast of version 7 never reaches the actor; its credits say 7. The actor
 /// fetches the policy and its chunks are soon produced with version 7.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_broadcast_the_actor_missed_is_noticed_from_the_credits_and_fetched() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let endpoint = format!("tcp/127.0.0.1:{port}");
-    let learner = transport::open(&TransportConfig { listen: vec![endpoint.clone()], ..Default::default() })
-        .await
-        .unwrap();
     let keys = RunKeys::new("missed").unwrap();
+    let (learner, endpoint) = stand_in(&keys).await;
     let current = Arc::new(Mutex::new(snapshot(1)));
     let server = Server::declare(&learner, keys.policy_latest(), 8).await.unwrap();
     let serving = current.clone();
@@ -58,17 +119,7 @@ async fn a_broadcast_the_actor_missed_is_noticed_from_the_credits_and_fetched() 
 
     let dir = std::env::temp_dir().join(format!("mag-actor-missed-{}", std::process::id()));
     let report = dir.join("actor-0.json");
-    let settings = ActorSettings {
-        scene: Scene::load("scene1").unwrap().auv().unwrap().clone(),
-        seed: 1,
-        id: Some(0),
-        envs: 2,
-        chunk_steps: 16,
-        window: 4,
-        report: Some(report.clone()),
-        transport: TransportConfig { connect: vec![endpoint], ..Default::default() },
-        keys: keys.clone(),
-    };
+    let settings = settings("scene1", endpoint, &keys, Some(report.clone()));
     let (stop, stop_rx) = tokio::sync::watch::channel(false);
     let actor = tokio::spawn(service::run(settings, stop_rx));
 

@@ -8,6 +8,7 @@
 //! | `mag/<run>/ledger/<actor>` | that actor's ledger: what it says it published |
 //! | `mag/<run>/policy` | policy updates broadcast by the learner |
 //! | `mag/<run>/policy/latest` | queryable: the learner's current policy |
+//! | `mag/<run>/hello` | queryable: the learner answers a joining actor's hello with its own |
 //! | `mag/<run>/disc/score` | queryable: the discriminator scores a batch of steps |
 //! | `mag/<run>/metrics/<role>/<id>` | metrics as JSON, one key per process (the learner has two: `learner/0` its ingest and books, `learner/1` its training) |
 //! | `mag/<run>/member/<role>/<id>/<incarnation>` | liveliness token of a process |
@@ -89,6 +90,11 @@ impl RunKeys {
     /// Credits for one actor's trajectory streams.
     pub fn credit(&self, actor: u32) -> String {
         format!("{}/credit/{actor}", self.prefix)
+    }
+
+    /// The learner's hello queryable: a joining actor sends its `Hello` and gets the learner's.
+    pub fn hello(&self) -> String {
+        format!("{}/hello", self.prefix)
     }
 
     /// Ledgers of one actor (what it says it published).

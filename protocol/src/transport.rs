@@ -18,7 +18,8 @@ pub use zenoh::Session;
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};
 pub use zenoh::liveliness::LivelinessToken;
 use zenoh::qos::CongestionControl;
-use zenoh::query::{Query, Queryable};
+pub use zenoh::query::Query;
+use zenoh::query::Queryable;
 use zenoh::sample::{Sample, SampleKind};
 
 use crate::codec::{self, CodecError, Message};

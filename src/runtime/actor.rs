@@ -35,8 +35,10 @@ pub struct ActorArgs {
 
 pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
     let cfg = RunConfig::load(&a.config)?;
+    let scene = Scene::load(&cfg.scene)?;
     let settings = ActorSettings {
-        scene: Scene::load(&cfg.scene)?.auv()?.clone(),
+        scene: scene.auv()?.clone(),
+        config_hash: scene.config_hash(),
         seed: cfg.seed,
         id: a.id,
         envs: a.envs,

@@ -61,6 +61,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         credit_window: a.credit_window,
         sample_only: a.sample_only,
         discriminator_timeout: Duration::from_secs(a.discriminator_timeout),
+        config_hash: scene.config_hash(),
         lease: Duration::try_from_secs_f64(a.lease)
             .ok()
             .filter(|l| *l > Duration::from_secs(3))

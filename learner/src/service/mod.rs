@@ -16,15 +16,16 @@
 pub mod accounting;
 mod remote;
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mag_protocol::checkpoint::CheckpointError;
-use mag_protocol::codec::DEFAULT_LIMIT;
+use mag_protocol::codec::{DEFAULT_LIMIT, PROTOCOL_VERSION};
 use mag_protocol::expert::ExpertSet;
+use mag_protocol::handshake::{self, Answered};
 use mag_protocol::keys::{Role, RunKeys};
-use mag_protocol::message::{Control, Credit, Ledger, PolicyUpdate, TrajectoryChunk};
+use mag_protocol::message::{Control, Credit, Hello, Ledger, PolicyUpdate, TrajectoryChunk};
 use mag_protocol::run_dir::{self, RunDir};
 use mag_protocol::snapshot::SnapshotFileError;
 use mag_protocol::transport::{
@@ -59,6 +60,8 @@ pub struct LearnerSettings {
     pub discriminator_timeout: Duration,
     /// An actor incarnation silent for longer than this is dropped (see [`Leases`]).
     pub lease: Duration,
+    /// Hash of the resolved scene config; a joining actor with another is refused.
+    pub config_hash: u64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -110,6 +113,8 @@ struct SamplingMetrics {
 }
 
 type Live = Arc<Mutex<HashMap<String, bool>>>;
+/// Actor incarnations whose hello was refused.
+type Refusals = Arc<Mutex<HashSet<(u32, u64)>>>;
 
 fn live_members(live: &Live) -> usize {
     live.lock().expect("members lock").values().filter(|v| **v).count()
@@ -158,6 +163,38 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
             let msg = serve_rx.borrow().clone();
             if let Err(e) = transport::reply(q, &msg).await {
                 tracing::warn!("policy reply: {e}");
+            }
+        }
+    });
+    // Handshake: a joining actor's hello is checked against ours; a refused one's chunks are
+    // booked as invalid.
+    let hello_server = Server::declare(&session, keys.hello(), 64).await?;
+    let ours = Hello {
+        protocol_version: PROTOCOL_VERSION,
+        run: keys.run().to_owned(),
+        role: Role::Learner,
+        id: 0,
+        incarnation,
+        obs_dim: od as u32,
+        act_dim: ad as u32,
+        config_hash: s.config_hash,
+    };
+    let refused: Refusals = Arc::new(Mutex::new(HashSet::new()));
+    let refusing = refused.clone();
+    tokio::spawn(async move {
+        while let Ok(q) = hello_server.next().await {
+            match handshake::answer(q, &ours).await {
+                Ok(Answered { verdict: Ok(()), .. }) => {}
+                Ok(Answered { theirs, verdict: Err(e) }) => {
+                    let who = theirs.as_ref().map_or("an undecodable hello".to_owned(), |h| {
+                        format!("{} {} ({:016x})", h.role, h.id, h.incarnation)
+                    });
+                    tracing::warn!("refused {who}: {e}");
+                    if let Some(h) = theirs {
+                        refusing.lock().expect("refusals lock").insert((h.id, h.incarnation));
+                    }
+                }
+                Err(e) => tracing::warn!("hello reply: {e}"),
             }
         }
     });
@@ -214,6 +251,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
     let mut credit_pubs: HashMap<u32, Publisher<Credit>> = HashMap::new();
     let mut stopped = false;
     let mut stop_sent_at: Option<Instant> = None;
+    let mut last_stop: Option<Instant> = None;
     let mut leases = Leases::new(s.lease);
     let mut last_metrics = Instant::now();
     loop {
@@ -228,10 +266,16 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
             // The trainer is done (or, on Ctrl-C / SIGTERM, saves and exits): stop taking work,
             // tell the actors, and book what they still send.
             stopped = true;
-            if !*shutdown.borrow() {
-                control.put(&Control::Stop { reason: "the learner reached its step count".into() }).await?;
-            }
             stop_sent_at = Some(Instant::now());
+        }
+        // The stop is said again every second while draining: one said while a router was down
+        // or an actor was cut off would leave that actor waiting for credit that never comes.
+        if stop_sent_at.is_some()
+            && !*shutdown.borrow()
+            && last_stop.is_none_or(|t| t.elapsed() > Duration::from_secs(1))
+        {
+            control.put(&Control::Stop { reason: "the learner reached its step count".into() }).await?;
+            last_stop = Some(Instant::now());
         }
         for (actor, inc) in leases.expired(&mut books, stopped) {
             tracing::warn!(
@@ -248,6 +292,8 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
                 Ok(c) => {
                     let problem = if c.run != keys.run() {
                         Some("run".to_owned())
+                    } else if refused.lock().expect("refusals lock").contains(&(c.actor, c.incarnation)) {
+                        Some("refused".to_owned())
                     } else {
                         c.validate(od as u32, ad as u32).err().map(|e| e.reason().to_owned())
                     };
