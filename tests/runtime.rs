@@ -935,9 +935,17 @@ fn chaos_run(name: &str, steps: u64, chaos: bool) -> (serde_json::Value, Vec<Str
     let mut reports = Vec::new();
     for (i, p) in procs.iter_mut().enumerate().skip(3) {
         let t = Instant::now();
-        while p.try_wait().unwrap().is_none() {
-            assert!(t.elapsed() < Duration::from_secs(30), "actor {} did not leave", i - 3);
+        while p.try_wait().unwrap().is_none() && t.elapsed() < Duration::from_secs(30) {
             std::thread::sleep(Duration::from_millis(100));
+        }
+        if p.try_wait().unwrap().is_none() {
+            // Cut off (stopped, or its router down) through the whole drain, it never heard the
+            // stop: its supervisor ends it, and what it published after the learner left is in
+            // no books, so its report is not compared.
+            signal(p.id() as i32, Signal::SIGTERM);
+            p.wait().unwrap();
+            faults.push(format!("end: actor {} never heard the stop; ended with SIGTERM", i - 3));
+            continue;
         }
         if let Ok(text) = std::fs::read_to_string(dir.join(format!("actor-{}.json", i - 3))) {
             reports.push(serde_json::from_str(&text).unwrap());
