@@ -502,6 +502,7 @@ fn the_learner_waits_for_a_missing_discriminator_with_a_warning_and_goes_on_when
         !out.join("metrics.csv").exists()
             || std::fs::read_to_string(out.join("metrics.csv")).unwrap().lines().count() <= 1
     );
+    let first_warning = Instant::now();
     let mut disc =
         spawn(&["discriminator", "--out", out.to_str().unwrap(), "--connect", &endpoint], "disc.log");
     let t = Instant::now();
@@ -516,6 +517,11 @@ fn the_learner_waits_for_a_missing_discriminator_with_a_warning_and_goes_on_when
         std::thread::sleep(Duration::from_millis(100));
     };
     assert!(status.success());
+    // Asked again every 200 ms while missing, it says so once per 1 s timeout, not per try.
+    let text = std::fs::read_to_string(out.join("learner.log.err")).unwrap();
+    let warnings = text.matches("no discriminator answered").count();
+    let bound = first_warning.elapsed().as_secs_f64() + 2.0;
+    assert!(warnings as f64 <= bound, "{warnings} warnings in {:?}", first_warning.elapsed());
     for p in [&mut actor, &mut disc] {
         let t = Instant::now();
         while p.try_wait().unwrap().is_none() && t.elapsed() < Duration::from_secs(20) {
@@ -973,8 +979,9 @@ fn chaos_run(name: &str, steps: u64, chaos: bool) -> (serde_json::Value, Vec<Str
 
 /// The chaos run: random kills and stops of actors, the discriminator and the router through a
 /// whole MAG run, against the same run without faults. The books match the actors' reports and
-/// MAG's d is within 1.3 times the calm run's. About 15 minutes; `MAG_CHAOS_STEPS` (default
-/// 200 000) sets the length: `cargo test --release --test runtime -- --ignored chaos --nocapture`.
+/// MAG's d is within 1.3 times the calm run's. About 20 minutes on 2 cores; `MAG_CHAOS_STEPS`
+/// (default 200 000) sets the length: `cargo test --release --test runtime -- --ignored chaos
+/// --nocapture`.
 #[test]
 #[ignore = "a long run; docs/reliability.md gives its last figures"]
 fn chaos_leaves_the_books_matching_and_tracking_within_1_3_times_a_calm_run() {

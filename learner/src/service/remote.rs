@@ -1,7 +1,7 @@
 //! The discriminator service as the trainer's rewarder: a score query on the run's score key,
 //! asked again (with a warning) while no discriminator answers.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use mag_protocol::codec::DEFAULT_LIMIT;
 use mag_protocol::floats::Floats;
@@ -50,6 +50,7 @@ impl Rewarder for RemoteRewarder {
             obs: Floats(obs.to_vec()),
             actions: Floats(actions.to_vec()),
         };
+        let mut warned: Option<Instant> = None;
         loop {
             if *self.stop.borrow() {
                 return Ok(None);
@@ -71,11 +72,19 @@ impl Rewarder for RemoteRewarder {
                     r.rewards.len()
                 ),
                 Some(Err(e)) => tracing::warn!("undecodable discriminator reply: {e}"),
-                None => tracing::warn!(
-                    "no discriminator answered on {} within {:?}; waiting for it (training pauses)",
-                    self.keys.score(),
-                    self.timeout
-                ),
+                // With no discriminator at all the query returns at once: ask again a little
+                // later, and say so once per timeout, not once per try.
+                None => {
+                    if warned.is_none_or(|t| t.elapsed() >= self.timeout) {
+                        tracing::warn!(
+                            "no discriminator answered on {} within {:?}; waiting for it (training pauses)",
+                            self.keys.score(),
+                            self.timeout
+                        );
+                        warned = Some(Instant::now());
+                    }
+                    std::thread::sleep(Duration::from_millis(200));
+                }
             }
         }
     }
