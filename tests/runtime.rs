@@ -115,6 +115,17 @@ fn wait_for_updates(out: &Path, rows: usize, limit: Duration) {
     }
 }
 
+/// `mag train` of the test MAG config for `steps` with `actors` actors, as run `run` in a scratch
+/// folder of that name, once it has made `updates` updates. Returns the run folder and the child.
+fn train_until(run: &str, steps: u64, actors: u32, extra: &[&str], updates: usize) -> (PathBuf, Child) {
+    let dir = scratch(run);
+    let cfg = config(&dir, steps);
+    let out = dir.join("run");
+    let child = train(&cfg, &out, actors, &[&["--run", run][..], extra].concat());
+    wait_for_updates(&out, updates, Duration::from_secs(120));
+    (out, child)
+}
+
 /// `books`: the learner's accounting (`accounting.json`, or `accounting` in a run's summary).
 fn assert_balanced(books: &serde_json::Value) {
     assert_eq!(books["balanced"], serde_json::json!(true), "books do not balance: {books:#}");
@@ -216,12 +227,8 @@ fn mag_learn_and_mag_train_write_the_same_metric_columns_and_checkpoint_at_the_s
 
 #[test]
 fn a_killed_actor_is_restarted_with_current_weights_and_the_books_still_balance() {
-    let dir = scratch("kill-actor");
-    let cfg = config(&dir, 60_000);
-    let out = dir.join("run");
     let run = "killactor";
-    let child = train(&cfg, &out, 3, &["--run", run]);
-    wait_for_updates(&out, 3, Duration::from_secs(120));
+    let (out, child) = train_until(run, 60_000, 3, &[], 3);
     let pid = find_process(&["actor", "--run", run, "1"]).expect("actor 1 is running");
     kill(pid); // a process this test started, through mag train
     finish(child, Duration::from_secs(240));
@@ -243,12 +250,8 @@ fn a_killed_actor_is_restarted_with_current_weights_and_the_books_still_balance(
 #[test]
 fn an_actor_frozen_past_its_lease_is_dropped_and_goes_on_as_a_new_incarnation() {
     use nix::sys::signal::Signal;
-    let dir = scratch("lease");
-    let cfg = config(&dir, 40_000);
-    let out = dir.join("run");
     let run = "lease";
-    let child = train(&cfg, &out, 3, &["--run", run, "--lease", "4"]);
-    wait_for_updates(&out, 3, Duration::from_secs(120));
+    let (out, child) = train_until(run, 40_000, 3, &["--lease", "4"], 3);
     let pid = find_process(&["actor", "--run", run, "1"]).expect("actor 1 is running");
     signal(pid, Signal::SIGSTOP);
     // Well past the 4 s lease, whose clock stands still while the learner's ingest waits on an
@@ -279,12 +282,8 @@ fn an_actor_frozen_past_its_lease_is_dropped_and_goes_on_as_a_new_incarnation() 
 #[test]
 fn a_stalled_learner_keeps_every_process_memory_bounded_and_the_run_recovers() {
     use nix::sys::signal::Signal;
-    let dir = scratch("stall");
-    let cfg = config(&dir, 40_000);
-    let out = dir.join("run");
     let run = "stall";
-    let child = train(&cfg, &out, 2, &["--run", run]);
-    wait_for_updates(&out, 3, Duration::from_secs(120));
+    let (out, child) = train_until(run, 40_000, 2, &[], 3);
     let procs: Vec<(&str, i32)> = [
         ("learner", &["learner", "--run", run][..]),
         ("discriminator", &["discriminator", "--run", run]),
@@ -336,12 +335,8 @@ fn a_stalled_learner_keeps_every_process_memory_bounded_and_the_run_recovers() {
 
 #[test]
 fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() {
-    let dir = scratch("kill-learner");
-    let cfg = config(&dir, 60_000);
-    let out = dir.join("run");
     let run = "killlearner";
-    let child = train(&cfg, &out, 2, &["--run", run]);
-    wait_for_updates(&out, 5, Duration::from_secs(120));
+    let (out, child) = train_until(run, 60_000, 2, &[], 5);
     let pid = find_process(&["learner", "--run", run]).expect("the learner is running");
     kill(pid);
     finish(child, Duration::from_secs(240));
