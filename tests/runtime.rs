@@ -638,6 +638,23 @@ impl Drop for Hosts {
     }
 }
 
+/// A scratch folder for processes started one by one: the test config for `steps` and a run
+/// folder holding four expert demonstrations (as `mag train` would record). Returns the folder,
+/// the config and the run folder.
+fn folder_with_demos(name: &str, steps: u64) -> (PathBuf, PathBuf, PathBuf) {
+    let dir = scratch(name);
+    let cfg = config(&dir, steps);
+    let out = dir.join("run");
+    std::fs::create_dir_all(&out).unwrap();
+    let demo = Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args(["demo", "--scene", "scene1", "--episodes", "4", "--seed", "7", "--out"])
+        .arg(out.join("expert.magdemo"))
+        .output()
+        .unwrap();
+    assert!(demo.status.success(), "{}", String::from_utf8_lossy(&demo.stderr));
+    (dir, cfg, out)
+}
+
 /// README's router setup on three hosts: router, learner and discriminator on A, one actor on
 /// each of B and C, every process but the router with `extra` flags. `fault` gets the hosts (the
 /// router is process 0) and the log folder once the learner has made two updates. Asserts that
@@ -653,18 +670,9 @@ fn run_on_three_hosts(
         eprintln!("skipped: network namespaces need root and iproute2");
         return None;
     };
-    let dir = scratch(name);
-    let cfg = config(&dir, steps);
+    let (dir, cfg, out) = folder_with_demos(name, steps);
     let cfg = cfg.to_str().unwrap();
-    let out = dir.join("run");
     let o = out.to_str().unwrap();
-    std::fs::create_dir_all(&out).unwrap();
-    let demo = Command::new(env!("CARGO_BIN_EXE_mag"))
-        .args(["demo", "--scene", "scene1", "--episodes", "4", "--seed", "7", "--out"])
-        .arg(out.join("expert.magdemo"))
-        .output()
-        .unwrap();
-    assert!(demo.status.success(), "{}", String::from_utf8_lossy(&demo.stderr));
     let log = |name: &str| dir.join(format!("{name}.log"));
     let run = [&["--run", name, "--config", cfg][..], extra].concat();
     hosts.start(0, &ROUTER, &log("router"));
@@ -833,16 +841,7 @@ fn lossy_reset_partitioned_and_slow_links_crash_nothing_and_the_books_match() {
 fn chaos_run(name: &str, steps: u64, chaos: bool) -> (serde_json::Value, Vec<String>, f64) {
     use nix::sys::signal::Signal;
     use rand::{Rng, SeedableRng};
-    let dir = scratch(name);
-    let cfg = config(&dir, steps);
-    let out = dir.join("run");
-    std::fs::create_dir_all(&out).unwrap();
-    let demo = Command::new(env!("CARGO_BIN_EXE_mag"))
-        .args(["demo", "--scene", "scene1", "--episodes", "4", "--seed", "7", "--out"])
-        .arg(out.join("expert.magdemo"))
-        .output()
-        .unwrap();
-    assert!(demo.status.success(), "{}", String::from_utf8_lossy(&demo.stderr));
+    let (dir, cfg, out) = folder_with_demos(name, steps);
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let (cfg, o) = (cfg.to_str().unwrap().to_owned(), out.to_str().unwrap().to_owned());
