@@ -1,7 +1,9 @@
 # A run across containers: a Zenoh router, the learner, the discriminator and N actors.
 #   deploy/build-image.sh
-#   docker-compose -f deploy/docker-compose.yml up --scale actor=4
+#   docker-compose -f deploy/docker-compose.yml up --scale actor=4 --exit-code-from learner
 # Every process is a Zenoh client of the router; results land in deploy/runs/ (mounted at /runs).
+# Processes told to stop leave after the learner, so the learner's container exits first and the
+# command returns with the learner's exit code (--exit-code-from then stops the router).
 version: "2.4"
 services:
   router:

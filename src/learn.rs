@@ -13,7 +13,8 @@ use mag_actor::env::Env;
 use mag_actor::eval::Trace;
 use mag_actor::pendulum::Pendulum;
 use mag_actor::scene::Scene;
-use mag_learner::trainer::MetricsCsv;
+use mag_discriminator::record::DiscRecord;
+use mag_learner::trainer::{MetricsLog, UpdateRecord};
 use mag_protocol::expert::ExpertSet;
 use mag_protocol::run_dir::{self, RunDir};
 use mag_protocol::snapshot::{PolicySnapshot, Scratch};
@@ -153,10 +154,13 @@ fn train<E: Env>(
         .with_context(|| format!("writing {}", run_dir.config().display()))?;
     let ckdir = run_dir.checkpoints(cfg.trainer().method.kind());
     let mut run = SyncRun::new(cfg, envs, expert, Some(ckdir))?;
-    let resumed = run.env_steps() > 0;
-    let mut metrics = MetricsCsv::open(&run_dir.metrics(), resumed)?;
+    let resumed_at = Some(run.env_steps()).filter(|s| *s > 0);
+    let (learner_tb, disc_tb) = (run_dir.tensorboard("learner"), run_dir.tensorboard("discriminator"));
+    let mut metrics =
+        MetricsLog::open(&run_dir.metrics(), &learner_tb, "learner", UpdateRecord::STEP, resumed_at)?;
     let mut disc_metrics = if cfg.algorithm.uses_gail() {
-        Some(MetricsCsv::open(&run_dir.disc_metrics(), resumed)?)
+        let at = resumed_at.map(|_| run.disc_policy_steps());
+        Some(MetricsLog::open(&run_dir.disc_metrics(), &disc_tb, "discriminator", DiscRecord::STEP, at)?)
     } else {
         None
     };
@@ -164,9 +168,9 @@ fn train<E: Env>(
     bar.set_position(run.env_steps());
     while !run.trainer().finished() {
         let Some(rec) = run.step()? else { continue };
-        metrics.row(&rec.fields())?;
+        metrics.write(&rec.values())?;
         if let (Some(w), Some(d)) = (disc_metrics.as_mut(), run.take_disc_record()) {
-            w.row(&d.fields())?;
+            w.write(&d.values())?;
         }
         bar.set_position(rec.env_steps.min(cfg.steps));
         bar.set_message(crate::progress::message(

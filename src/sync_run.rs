@@ -209,11 +209,16 @@ impl<E: Env> SyncRun<E> {
         Ok(Some(record))
     }
 
+    /// Policy steps the discriminator has trained on over the run (0 without one).
+    pub fn disc_policy_steps(&self) -> u64 {
+        self.rewarder.as_ref().map_or(0, |r| r.disc.counters().policy_steps)
+    }
+
     /// The discriminator's training pass of the last update, once.
     pub fn take_disc_record(&mut self) -> Option<DiscRecord> {
         let r = self.rewarder.as_mut()?;
         let stats = r.last.take()?;
-        Some(DiscRecord { counters: r.disc.counters(), scored_steps: r.scored_steps, stats })
+        Some(DiscRecord { counters: r.disc.counters(), stats })
     }
 
     /// Ends a run: experience collected since the last PPO update is dropped (see

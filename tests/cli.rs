@@ -301,3 +301,32 @@ fn a_checkpoint_save_that_fails_or_is_killed_leaves_the_previous_one_to_resume_f
         assert_eq!(policy(&out), policy(&straight), "{fault}: the resumed run's policy differs");
     }
 }
+
+/// Every (package, features) of one resolution of `cargo tree`; a package built for the host
+/// and for the target can appear twice. `-e` selects the edges.
+fn resolved_features(select: &[&str], edges: &str) -> std::collections::BTreeSet<String> {
+    let o = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["tree", "--offline", "--prefix", "none", "-f", "{p} [{f}]", "-e", edges])
+        .args(select)
+        .output()
+        .expect("cargo runs");
+    assert!(o.status.success(), "cargo tree: {}", text(&o));
+    String::from_utf8_lossy(&o.stdout).lines().map(|l| l.trim_end_matches(" (*)").to_owned()).collect()
+}
+
+/// README's run command builds the root package; its test command, the workspace with the
+/// dev-dependencies. Were a crate of the first resolved with other features in the second, the
+/// test command would compile it and everything above it again (`workspace-hack/Cargo.toml`).
+#[test]
+fn the_run_build_and_the_test_build_resolve_the_same_features() {
+    let run = resolved_features(&["-p", "mag"], "normal,build");
+    let test = resolved_features(&["--workspace"], "normal,build,dev");
+    let differ: Vec<&String> = run.difference(&test).filter(|l| !l.is_empty()).collect();
+    let also: Vec<&String> =
+        test.iter().filter(|t| differ.iter().any(|d| d.split(" [").next() == t.split(" [").next())).collect();
+    assert!(
+        differ.is_empty(),
+        "resolved otherwise by the test build (list the features in workspace-hack/Cargo.toml):\n{differ:#?}\ntest build: {also:#?}"
+    );
+}

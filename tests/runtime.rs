@@ -200,7 +200,8 @@ fn checkpoints(out: &Path) -> Vec<String> {
 }
 
 #[test]
-fn mag_learn_and_mag_train_write_the_same_metric_columns_and_checkpoint_at_the_same_versions() {
+fn mag_learn_and_mag_train_write_the_same_metrics_as_csv_and_tensorboard_and_checkpoint_at_the_same_versions()
+{
     let dir = scratch("both-ways");
     let cfg = config(&dir, 10_000);
     let learned = dir.join("learn");
@@ -223,6 +224,26 @@ fn mag_learn_and_mag_train_write_the_same_metric_columns_and_checkpoint_at_the_s
     assert_eq!(checkpoints(&learned), checkpoints(&trained));
     assert_eq!(checkpoints(&learned), vec!["ppo-0000000002.ckpt", "ppo-0000000004.ckpt"]);
     assert_eq!(summary(&learned)["updates"], summary(&trained)["updates"]);
+    assert_tensorboard_matches_csv(&learned);
+    assert_tensorboard_matches_csv(&trained);
+}
+
+/// The interpreter with the tests' Python packages (`tests/requirements.txt`): `MAG_PYTHON`
+/// (`.ci/run` points it at its virtual environment) or `python3`.
+fn python() -> Command {
+    Command::new(std::env::var("MAG_PYTHON").unwrap_or_else(|_| "python3".into()))
+}
+
+/// Checks a run folder's TensorBoard files against its metrics CSVs with tensorboard's own
+/// reader (`tests/python/check_tensorboard.py`).
+fn assert_tensorboard_matches_csv(out: &Path) {
+    let o = python()
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/check_tensorboard.py"))
+        .arg(out)
+        .output()
+        .expect("python starts (set MAG_PYTHON to an interpreter with tests/requirements.txt)");
+    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    assert!(o.status.success(), "TensorBoard check of {}:\n{text}", out.display());
 }
 
 #[test]
@@ -354,6 +375,48 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
     assert!(last >= 29, "60 000 steps in 2048-step buffers are 29 updates, the last version is {last}");
     assert_eq!(s["policy_version"].as_u64().unwrap(), last);
     assert_balanced(&s["accounting"]);
+    // The rows and points the killed learner wrote after its checkpoint are gone from both.
+    let steps = column(&out.join("metrics.csv"), "env_steps");
+    assert!(steps.windows(2).all(|w| w[0] < w[1]), "env steps went back: {steps:?}");
+    assert_tensorboard_matches_csv(&out);
+}
+
+#[test]
+fn python_and_mag_monitor_clients_see_every_process_and_leave_when_the_run_ends() {
+    let dir = scratch("monitors");
+    let cfg = config(&dir, 20_000);
+    let out = dir.join("run");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port().to_string();
+    let run = train(&cfg, &out, 2, &["--run", "monitors", "--port", &port]);
+    wait_for_updates(&out, 1, Duration::from_secs(120));
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let watch =
+        |mut c: Command| c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("the monitor starts");
+    let mut py = python();
+    py.arg(concat!(env!("CARGO_MANIFEST_DIR"), "/examples/monitor.py"));
+    py.args(["--run", "monitors", "--connect", &endpoint, "--every", "1", "--duration", "240"]);
+    let py = watch(py);
+    let mut mag = Command::new(env!("CARGO_BIN_EXE_mag"));
+    mag.args(["monitor", "--run", "monitors", "--connect", &endpoint, "--every", "1", "--duration", "240"]);
+    let mag = watch(mag);
+    finish(run, Duration::from_secs(180));
+    for (name, child) in [("examples/monitor.py", py), ("mag monitor", mag)] {
+        let o = child.wait_with_output().unwrap();
+        let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        assert!(o.status.success(), "{name} failed:\n{text}");
+        assert!(text.contains("ended: the learner stopped"), "{name} did not see the run end:\n{text}");
+        if name == "mag monitor" {
+            assert!(text.contains("episodic_return") && text.contains("env steps)"), "no curve:\n{text}");
+        } else {
+            let seen = text.lines().last().unwrap_or_default();
+            assert_eq!(
+                seen,
+                "seen metrics: actor/0 actor/1 discriminator/0 learner/0 learner/1; \
+                 members: actor=2 discriminator=1 learner=1",
+                "{text}"
+            );
+        }
+    }
 }
 
 #[test]

@@ -569,8 +569,22 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
         };
         mag_protocol::run_dir::write_json(path, &report)?;
     }
-    // Let the last chunks leave the transmission queue before the session closes.
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    if stop_reason.is_some() {
+        // Told to stop: leave after the learner (which leaves once our last ledger and chunks are
+        // in), so that a supervisor that ends a run when its first process exits, such as
+        // docker-compose with `--exit-code-from learner`, ends it with the learner's exit code.
+        if !transport::until_gone(&session, &keys.members_of(Role::Learner), transport::LEAVE_AFTER_LEARNER)
+            .await
+        {
+            tracing::warn!(
+                "actor {id}: the learner is still there {:?} after the stop; leaving",
+                transport::LEAVE_AFTER_LEARNER
+            );
+        }
+    } else {
+        // Let the last chunks leave the transmission queue before the session closes.
+        tokio::time::sleep(Duration::from_millis(300)).await;
+    }
     transport::close(session, transport::CLOSE_TIMEOUT).await?;
     Ok(())
 }

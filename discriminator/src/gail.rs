@@ -125,7 +125,15 @@ pub struct DiscCounters {
     /// Training passes done; scores carry it.
     pub version: u64,
     pub nonfinite: NonFinite,
+    /// Policy steps trained on over the run (each scored first): the x axis of the
+    /// discriminator's TensorBoard scalars. Saved in the checkpoint section `progress`, which
+    /// checkpoints written before it lack: those resume counting from 0.
+    #[serde(skip)]
+    pub policy_steps: u64,
 }
+
+/// The checkpoint section holding [`DiscCounters::policy_steps`].
+const PROGRESS: &str = "progress";
 
 #[derive(Serialize, Deserialize)]
 struct DiscState {
@@ -356,6 +364,7 @@ impl Discriminator {
         stats.gradient_penalty = sums[5] / k;
         stats.steps = taken;
         self.counters.version += 1;
+        self.counters.policy_steps += n as u64;
         Ok(stats)
     }
 
@@ -390,6 +399,7 @@ impl Discriminator {
                 ("net".into(), state::module_bytes(self.net.clone())?),
                 ("optimizer".into(), state::optimizer_bytes(&self.optim)?),
                 ("state".into(), state::encode(&st)),
+                (PROGRESS.into(), state::encode(&self.counters.policy_steps)),
             ],
         })
     }
@@ -410,6 +420,9 @@ impl Discriminator {
         d.params = nets::float_params(&d.net);
         d.normalizer = st.normalizer;
         d.counters = st.counters;
+        if let Ok(bytes) = ck.section(PROGRESS) {
+            d.counters.policy_steps = state::decode(bytes, PROGRESS)?;
+        }
         d.rng = st.rng;
         Ok(d)
     }

@@ -9,20 +9,17 @@ pub struct LocalRewarder {
     pub disc: Discriminator,
     /// The statistics of the training pass after the last score, until taken.
     pub last: Option<DiscStats>,
-    /// Policy steps scored so far by this process.
-    pub scored_steps: u64,
 }
 
 impl LocalRewarder {
     pub fn new(disc: Discriminator) -> Self {
-        Self { disc, last: None, scored_steps: 0 }
+        Self { disc, last: None }
     }
 }
 
 impl Rewarder for LocalRewarder {
     fn rewards(&mut self, obs: &[f32], actions: &[f32]) -> Result<Option<Vec<f32>>, RewarderError> {
         let scored = self.disc.score(obs, actions)?;
-        self.scored_steps += scored.rewards.len() as u64;
         self.last = Some(self.disc.train(obs, actions)?);
         Ok(Some(scored.rewards))
     }

@@ -8,26 +8,24 @@ use crate::gail::{DiscCounters, DiscStats};
 #[derive(Debug, Clone, PartialEq)]
 pub struct DiscRecord {
     pub counters: DiscCounters,
-    /// Policy steps scored so far by this process.
-    pub scored_steps: u64,
     pub stats: DiscStats,
 }
 
 impl DiscRecord {
-    fn values(&self) -> Vec<(String, f64)> {
+    /// The column of [`DiscRecord::values`] that TensorBoard draws the others over.
+    pub const STEP: &str = "scored_steps";
+
+    /// The record as named values, in the order of `disc-metrics.csv`; `scored_steps` counts
+    /// the policy steps scored over the run.
+    pub fn values(&self) -> Vec<(String, f64)> {
         let mut v = vec![
             ("version".to_string(), self.counters.version as f64),
             ("updates".into(), self.counters.updates as f64),
-            ("scored_steps".into(), self.scored_steps as f64),
+            (Self::STEP.into(), self.counters.policy_steps as f64),
         ];
         v.extend(self.stats.metrics());
         v.push(("nonfinite_skipped".into(), f64::from(self.stats.nonfinite_skipped)));
         v
-    }
-
-    /// The record as named columns, in the order of `disc-metrics.csv`.
-    pub fn fields(&self) -> Vec<(String, String)> {
-        self.values().into_iter().map(|(k, v)| (k, v.to_string())).collect()
     }
 }
 

@@ -7,7 +7,7 @@
 //! checkpoint stays), and `mag train` restarts it.
 
 use mag_learner::error::LearnerError;
-use mag_learner::trainer::{MetricsCsv, MetricsFileError};
+use mag_learner::trainer::{MetricsFileError, MetricsLog};
 use mag_protocol::checkpoint::CheckpointError;
 use mag_protocol::codec::DEFAULT_LIMIT;
 use mag_protocol::expert::ExpertSet;
@@ -61,19 +61,27 @@ pub async fn run(s: DiscriminatorSettings, mut shutdown: watch::Receiver<bool>) 
         Some(ck) => Discriminator::resume(s.gail, s.expert, &ck)?,
         None => Discriminator::new(s.gail, s.expert, s.seed)?,
     };
-    let mut csv = MetricsCsv::open(&s.run_dir.disc_metrics(), disc.counters().version > 0)?;
+    let resumed_at = Some(disc.counters()).filter(|c| c.version > 0).map(|c| c.policy_steps);
+    let mut log = MetricsLog::open(
+        &s.run_dir.disc_metrics(),
+        &s.run_dir.tensorboard("discriminator"),
+        "discriminator",
+        DiscRecord::STEP,
+        resumed_at,
+    )?;
     let session = transport::open(&s.transport).await?;
     let _token = transport::declare_token(&session, keys.member(Role::Discriminator, 0, incarnation)).await?;
     let server = Server::declare(&session, keys.score(), 8).await?;
     let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Discriminator, 0)).await?;
     let control = Subscriber::<Control>::declare(&session, keys.control(), 4, 4096).await?;
-    let mut scored_steps = 0u64;
+    let mut stopped = false;
     loop {
         let q = tokio::select! {
             q = server.next() => q?,
             r = control.recv() => {
                 if let Ok(Control::Stop { reason }) = r?.message {
                     tracing::info!("discriminator stops: {reason}");
+                    stopped = true;
                     break;
                 }
                 continue;
@@ -103,7 +111,6 @@ pub async fn run(s: DiscriminatorSettings, mut shutdown: watch::Receiver<bool>) 
                 continue;
             }
         };
-        scored_steps += scored.rewards.len() as u64;
         let reply = ScoreReply {
             request_id: req.request_id,
             discriminator_version: scored.version,
@@ -119,14 +126,24 @@ pub async fn run(s: DiscriminatorSettings, mut shutdown: watch::Receiver<bool>) 
         .await
         .map_err(|e| ServiceError::Thread(e.to_string()))?;
         disc = d;
-        let record = DiscRecord { counters: disc.counters(), scored_steps, stats: stats? };
-        csv.row(&record.fields())?;
+        let record = DiscRecord { counters: disc.counters(), stats: stats? };
+        log.write(&record.values())?;
         if record.counters.version.is_multiple_of(s.checkpoint_every.max(1)) {
             ckdir.save(&disc.checkpoint()?)?;
         }
         metrics.put(&record).await?;
     }
     ckdir.save(&disc.checkpoint()?)?;
+    // Told to stop: leave after the learner, as the actors do (see `mag_actor::service`).
+    if stopped
+        && !transport::until_gone(&session, &keys.members_of(Role::Learner), transport::LEAVE_AFTER_LEARNER)
+            .await
+    {
+        tracing::warn!(
+            "the learner is still there {:?} after the stop; leaving",
+            transport::LEAVE_AFTER_LEARNER
+        );
+    }
     transport::close(session, transport::CLOSE_TIMEOUT).await?;
     Ok(())
 }

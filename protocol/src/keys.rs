@@ -142,6 +142,11 @@ impl RunKeys {
         format!("{}/member/**", self.prefix)
     }
 
+    /// Every member of `role` (liveliness query).
+    pub fn members_of(&self, role: Role) -> String {
+        format!("{}/member/{role}/**", self.prefix)
+    }
+
     /// Parses a member key back into (role, id, incarnation).
     pub fn parse_member(&self, key: &str) -> Option<(Role, u32, u64)> {
         let rest = key.strip_prefix(&self.prefix)?.strip_prefix("/member/")?;

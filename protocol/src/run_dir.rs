@@ -6,6 +6,7 @@
 //! <run>/expert.magdemo        demonstrations recorded for the run (when it names none)
 //! <run>/metrics.csv           the trainer: one row per update (SAC: per 1000 env steps)
 //! <run>/disc-metrics.csv      the discriminator: one row per training pass
+//! <run>/tb/<process>/         TensorBoard event files of the same metrics (learner, discriminator)
 //! <run>/checkpoints/          the trainer's checkpoints (newest two)
 //! <run>/disc-checkpoints/     the discriminator service's checkpoints
 //! <run>/policy.magpol         the final policy
@@ -57,6 +58,11 @@ impl RunDir {
 
     pub fn disc_metrics(&self) -> PathBuf {
         self.root.join("disc-metrics.csv")
+    }
+
+    /// The TensorBoard event files of `process` (`learner` or `discriminator`).
+    pub fn tensorboard(&self, process: &str) -> PathBuf {
+        self.root.join("tb").join(process)
     }
 
     /// The trainer's checkpoints of `kind`.

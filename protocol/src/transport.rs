@@ -160,10 +160,10 @@ pub async fn open(cfg: &TransportConfig) -> Result<Session, TransportError> {
     zenoh::open(zenoh_config(cfg)?).await.map_err(|e| TransportError::Open(e.to_string()))
 }
 
-/// Closes a session, giving up after `timeout` (Zenoh's close can hang).
 /// How long a session close may take before a process gives up on it.
 pub const CLOSE_TIMEOUT: Duration = Duration::from_secs(3);
 
+/// Closes a session, giving up after `timeout` (Zenoh's close can hang).
 pub async fn close(session: Session, timeout: Duration) -> Result<(), TransportError> {
     match tokio::time::timeout(timeout, session.close()).await {
         Ok(Ok(())) => Ok(()),
@@ -446,6 +446,36 @@ pub async fn declare_token(session: &Session, key: String) -> Result<LivelinessT
         key,
         message: e.to_string(),
     })
+}
+
+/// How long a process told to stop waits for the learner to leave before it leaves anyway: the
+/// learner drains for up to its lease (10 s by default), then writes its final checkpoint.
+pub const LEAVE_AFTER_LEARNER: Duration = Duration::from_secs(30);
+
+/// Waits until no liveliness token matches `key`, asking again every 200 ms, for at most
+/// `limit`; returns whether none is left. A query that fails or gets no answer counts as none:
+/// a network that cannot be reached has nobody left to wait for.
+pub async fn until_gone(session: &Session, key: &str, limit: Duration) -> bool {
+    let started = std::time::Instant::now();
+    loop {
+        let present = match session.liveliness().get(key).timeout(Duration::from_secs(1)).await {
+            Ok(replies) => {
+                let mut any = false;
+                while let Ok(reply) = replies.recv_async().await {
+                    any |= reply.result().is_ok();
+                }
+                any
+            }
+            Err(_) => false,
+        };
+        if !present {
+            return true;
+        }
+        if started.elapsed() >= limit {
+            return false;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
 }
 
 /// A member joined or left.

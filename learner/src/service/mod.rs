@@ -37,7 +37,7 @@ use tokio::sync::{mpsc, watch};
 use self::accounting::{Accounting, BooksReport, Counts, Verdict};
 pub use self::remote::RemoteRewarder;
 use crate::trainer::{
-    MetricsCsv, MetricsFileError, Outcome, Trainer, TrainerConfig, TrainerError, UpdateRecord,
+    MetricsFileError, MetricsLog, Outcome, Trainer, TrainerConfig, TrainerError, UpdateRecord,
 };
 
 /// Everything the learner service is started with.
@@ -90,6 +90,9 @@ struct IngestMetrics<'a> {
     members: usize,
     accounting: &'a Accounting,
     balanced: bool,
+    /// The learner has told every process to stop: the run is ending (a monitor that then sees
+    /// the learner's membership token go knows the run is over).
+    stopping: bool,
 }
 
 /// The trainer's metrics (`metrics/learner/1`): an update's record and the run's progress.
@@ -254,6 +257,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
     let mut last_stop: Option<Instant> = None;
     let mut leases = Leases::new(s.lease);
     let mut last_metrics = Instant::now();
+    let mut say_stopping = false;
     loop {
         let wake = tokio::select! {
             r = traj.recv() => Wake::Chunk(r?),
@@ -267,6 +271,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
             // tell the actors, and book what they still send.
             stopped = true;
             stop_sent_at = Some(Instant::now());
+            say_stopping = true;
         }
         // The stop is said again every second while draining: one said while a router was down
         // or an actor was cut off would leave that actor waiting for credit that never comes.
@@ -330,14 +335,16 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
                 }
             }
         }
-        if last_metrics.elapsed() > Duration::from_secs(1) {
+        if say_stopping || last_metrics.elapsed() > Duration::from_secs(1) {
             last_metrics = Instant::now();
+            say_stopping = false;
             let doc = IngestMetrics {
                 role: "learner",
                 policy_version: policy_rx.borrow().snapshot.version,
                 members: live_members(&live),
                 accounting: &books,
                 balanced: books.balanced(),
+                stopping: stopped,
             };
             metrics.put(&doc).await?;
         }
@@ -495,7 +502,14 @@ fn train_loop(mut ctx: TrainCtx) -> Result<Counts, ServiceError> {
         return sample(&mut ctx, &metrics, steps_target);
     }
     let stop = ctx.stop.clone();
-    let mut csv = MetricsCsv::open(&ctx.run_dir.metrics(), ctx.trainer.env_steps() > 0)?;
+    let resumed_at = Some(ctx.trainer.env_steps()).filter(|s| *s > 0);
+    let mut log = MetricsLog::open(
+        &ctx.run_dir.metrics(),
+        &ctx.run_dir.tensorboard("learner"),
+        "learner",
+        UpdateRecord::STEP,
+        resumed_at,
+    )?;
     let mut pending = Counts::default();
     while !ctx.trainer.finished() {
         let Some(c) = ctx.chunks.blocking_recv() else { break };
@@ -520,7 +534,7 @@ fn train_loop(mut ctx: TrainCtx) -> Result<Counts, ServiceError> {
         let update = PolicyUpdate { run: keys.run().to_owned(), snapshot: ctx.trainer.snapshot()? };
         handle.block_on(publisher.put(&update))?;
         ctx.policy_tx.send_replace(update);
-        csv.row(&record.fields())?;
+        log.write(&record.values())?;
         let doc = TrainingMetrics {
             role: "learner",
             steps_target,

@@ -17,6 +17,7 @@
 
 mod algorithm;
 mod episodes;
+mod events;
 mod record;
 mod rewarder;
 mod summary;
@@ -32,7 +33,7 @@ use serde::{Deserialize, Serialize};
 
 pub use algorithm::{Learner, Method};
 pub use episodes::{EpisodeLog, StreamId, Window};
-pub use record::{MetricsCsv, MetricsFileError, UpdateRecord};
+pub use record::{MetricsFileError, MetricsLog, UpdateRecord};
 pub use rewarder::{NoRewarder, Rewarder, RewarderError};
 pub use summary::TrainingSummary;
 

@@ -1,0 +1,1 @@
+//! Deliberately empty: this crate exists for its dependencies' features (see its Cargo.toml).
