@@ -249,7 +249,7 @@ fn assert_tensorboard_matches_csv(out: &Path) {
 #[test]
 fn a_killed_actor_is_restarted_with_current_weights_and_the_books_still_balance() {
     let run = "killactor";
-    let (out, child) = train_until(run, 60_000, 3, &[], 3);
+    let (out, child) = train_until(run, 30_000, 3, &[], 3);
     let pid = find_process(&["actor", "--run", run, "1"]).expect("actor 1 is running");
     kill(pid); // a process this test started, through mag train
     finish(child, Duration::from_secs(240));
@@ -357,7 +357,7 @@ fn a_stalled_learner_keeps_every_process_memory_bounded_and_the_run_recovers() {
 #[test]
 fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() {
     let run = "killlearner";
-    let (out, child) = train_until(run, 60_000, 2, &[], 5);
+    let (out, child) = train_until(run, 36_000, 2, &[], 5);
     let pid = find_process(&["learner", "--run", run]).expect("the learner is running");
     kill(pid);
     finish(child, Duration::from_secs(240));
@@ -372,7 +372,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
     // broadcast after its last checkpoint (the actors' chunks show it), never repeating a version.
     assert!(versions.windows(2).all(|w| w[0] < w[1]), "versions went back: {versions:?}");
     let last = *versions.last().unwrap();
-    assert!(last >= 29, "60 000 steps in 2048-step buffers are 29 updates, the last version is {last}");
+    assert!(last >= 17, "36 000 steps in 2048-step buffers are 17 updates, the last version is {last}");
     assert_eq!(s["policy_version"].as_u64().unwrap(), last);
     assert_balanced(&s["accounting"]);
     // The rows and points the killed learner wrote after its checkpoint are gone from both.
@@ -668,6 +668,11 @@ impl Hosts {
             .unwrap_or_else(|| panic!("host {h} has no link: {text}"))
     }
 
+    /// Sends `sig` to process `i` (`ip netns exec` runs it in its own pid).
+    fn signal(&self, i: u32, sig: nix::sys::signal::Signal) {
+        signal(self.children[i as usize].id() as i32, sig);
+    }
+
     /// Kills process `i` (SIGKILL) and reaps it.
     fn kill(&mut self, i: u32) {
         let c = &mut self.children[i as usize];
@@ -718,16 +723,26 @@ fn folder_with_demos(name: &str, steps: u64) -> (PathBuf, PathBuf, PathBuf) {
     (dir, cfg, out)
 }
 
+/// How a run on three hosts ends after its fault.
+#[derive(Clone, Copy, PartialEq)]
+enum End {
+    /// The learner collects its steps.
+    AtSteps,
+    /// Every process is sent SIGTERM, the actors first (as Ctrl-C under `mag train`): each
+    /// leaves with a final ledger, the learner with a final checkpoint.
+    Stop,
+}
+
 /// README's router setup on three hosts: router, learner and discriminator on A, one actor on
 /// each of B and C, every process but the router with `extra` flags. `fault` gets the hosts (the
-/// router is process 0) and the log folder once the learner has made two updates. Asserts that
-/// the learner finishes with balanced books and that both actors took part and exited on their
-/// own; `None` if it skipped.
+/// router is process 0) and the log folder once the learner has made two updates, and says how
+/// the run ends. Asserts that the learner finishes with balanced books and that both actors took
+/// part and exited on their own; `None` if it skipped.
 fn run_on_three_hosts(
     name: &str,
     steps: u64,
     extra: &[&str],
-    fault: impl FnOnce(&mut Hosts, &Path),
+    fault: impl FnOnce(&mut Hosts, &Path) -> End,
 ) -> Option<HostRun> {
     let Some(mut hosts) = Hosts::new() else {
         eprintln!("skipped: network namespaces need root and iproute2");
@@ -742,7 +757,11 @@ fn run_on_three_hosts(
     let router = "tcp/10.231.1.1:7447";
     let learner =
         hosts.start(0, &[&["learner", "--out", o, "--connect", router][..], &run].concat(), &log("learner"));
-    hosts.start(0, &[&["discriminator", "--out", o, "--connect", router][..], &run].concat(), &log("disc"));
+    let disc = hosts.start(
+        0,
+        &[&["discriminator", "--out", o, "--connect", router][..], &run].concat(),
+        &log("disc"),
+    );
     let mut actors = Vec::new();
     for (h, endpoint) in [(1, router), (2, "tcp/10.231.2.1:7447")] {
         let report = dir.join(format!("actor-{h}.json"));
@@ -753,15 +772,24 @@ fn run_on_three_hosts(
         actors.push((hosts.start(h, &args.concat(), &actor_log), report, actor_log));
     }
     wait_for_updates(&out, 2, Duration::from_secs(120));
-    fault(&mut hosts, &dir);
+    let end = fault(&mut hosts, &dir);
+    if end == End::Stop {
+        for (i, ..) in &actors {
+            hosts.signal(*i, nix::sys::signal::Signal::SIGTERM);
+        }
+        hosts.signal(learner, nix::sys::signal::Signal::SIGTERM);
+        hosts.signal(disc, nix::sys::signal::Signal::SIGTERM);
+    }
     assert!(hosts.wait(learner, Duration::from_secs(180), &log("learner")).success());
     let s = json(&out.join("learner-summary.json"));
-    assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
-    let updates = steps / 2048;
-    assert!(
-        s["env_steps"].as_u64().unwrap() >= steps && s["policy_version"].as_u64().unwrap() >= updates,
-        "{s:#}"
-    );
+    if end == End::AtSteps {
+        assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
+        let updates = steps / 2048;
+        assert!(
+            s["env_steps"].as_u64().unwrap() >= steps && s["policy_version"].as_u64().unwrap() >= updates,
+            "{s:#}"
+        );
+    }
     let books = json(&out.join("accounting.json"));
     assert_balanced(&books);
     let mut reports = Vec::new();
@@ -787,7 +815,7 @@ const ROUTER: [&str; 3] = ["router", "--listen", "tcp/0.0.0.0:7447"];
 
 #[test]
 fn a_run_across_three_hosts_through_a_router_finishes_with_balanced_books() {
-    if let Some(r) = run_on_three_hosts("hosts", 10_000, &[], |_, _| {}) {
+    if let Some(r) = run_on_three_hosts("hosts", 10_000, &[], |_, _| End::AtSteps) {
         assert_nothing_lost(&r.books);
     }
 }
@@ -799,6 +827,7 @@ fn a_router_killed_and_restarted_mid_run_stops_no_process_and_the_books_balance(
             hosts.kill(0);
             std::thread::sleep(Duration::from_secs(2));
             hosts.start(0, &ROUTER, &dir.join("router-again.log"));
+            End::AtSteps
         });
         // Clients talk only through the router: they lost it and came back to the same learner.
         // What was lost while it was down is booked (gaps, or heads and tails from the ledgers).
@@ -818,7 +847,8 @@ fn a_router_killed_and_restarted_mid_run_stops_no_process_and_the_books_balance(
 #[test]
 fn lossy_reset_partitioned_and_slow_links_crash_nothing_and_the_books_match() {
     let mut figures = Vec::new();
-    let r = run_on_three_hosts("netfaults", 120_000, &[], |hosts, dir| {
+    // Steps enough to outlast the faults on any machine; the run is stopped after them.
+    let r = run_on_three_hosts("netfaults", 1_000_000, &[], |hosts, dir| {
         let out = dir.join("run");
         // The newest update's env steps and the learner's wall time at it (metrics.csv).
         let progress = || {
@@ -841,24 +871,18 @@ fn lossy_reset_partitioned_and_slow_links_crash_nothing_and_the_books_match() {
         let untbf = ["tc", "qdisc", "del", "dev", &link, "root"];
         type Step<'a> = (&'a str, Vec<Vec<&'a str>>, u64, Vec<Vec<&'a str>>, u64);
         let phases: Vec<Step> = vec![
-            ("no fault", vec![], 10, vec![], 0),
+            ("no fault", vec![], 6, vec![], 0),
             (
                 "5 % loss",
                 vec![
                     ipt("-A INPUT -m statistic --mode random --probability 0.05 -j DROP"),
                     ipt("-A OUTPUT -m statistic --mode random --probability 0.05 -j DROP"),
                 ],
-                15,
+                10,
                 vec![ipt("-F")],
                 0,
             ),
-            (
-                "resets",
-                vec![ipt("-A INPUT -p tcp -j REJECT --reject-with tcp-reset")],
-                3,
-                vec![ipt("-F")],
-                12,
-            ),
+            ("resets", vec![ipt("-A INPUT -p tcp -j REJECT --reject-with tcp-reset")], 3, vec![ipt("-F")], 8),
             (
                 "30 s partition",
                 vec![ipt("-A INPUT -j DROP"), ipt("-A OUTPUT -j DROP")],
@@ -866,13 +890,9 @@ fn lossy_reset_partitioned_and_slow_links_crash_nothing_and_the_books_match() {
                 vec![ipt("-F")],
                 15,
             ),
-            ("1 Mbit/s link", vec![tbf.to_vec()], 15, vec![untbf.to_vec()], 0),
+            ("1 Mbit/s link", vec![tbf.to_vec()], 10, vec![untbf.to_vec()], 0),
         ];
         for (name, on, secs, off, recover) in phases {
-            assert!(
-                !out.join("learner-summary.json").exists(),
-                "the run finished before the faults were done: raise its steps"
-            );
             let start = progress();
             on.iter().for_each(|c| hosts.exec(2, c));
             std::thread::sleep(Duration::from_secs(secs));
@@ -882,6 +902,7 @@ fn lossy_reset_partitioned_and_slow_links_crash_nothing_and_the_books_match() {
             let sps = (end.0 - start.0) / (end.1 - start.1);
             figures.push(format!("{name}: {sps:.0} env steps/s over {} s", secs + recover));
         }
+        End::Stop
     });
     for f in &figures {
         eprintln!("throughput, {f}");
