@@ -4,7 +4,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use mag_actor::eval::{EvalReport, EvalSettings, Trace, evaluate};
+use mag_actor::eval::{EvalReport, EvalSettings, Trace, TrackingSummary, evaluate};
 use mag_actor::policy::Policy;
 use mag_actor::scene::Scene;
 
@@ -122,9 +122,20 @@ fn print_report(r: &EvalReport) {
         "scene {} | policy {} | {} episodes x {} steps | seed {}",
         r.scene, r.policy, r.episodes, r.steps_per_episode, r.seed
     );
-    let mut table = crate::table::new(&["ep", "d (m)", "Var_d", "CV", "<=eps", "capture@", "return"]);
+    let mut table = crate::table::new(&[
+        "ep",
+        "d (m)",
+        "Var_d",
+        "CV",
+        "<=eps",
+        "capture@",
+        "d after (m)",
+        "<=eps after",
+        "return",
+    ]);
     for (i, e) in r.per_episode.iter().enumerate() {
         let cap = e.first_capture_step.map_or("-".to_string(), |s| s.to_string());
+        let after = |f: fn(&TrackingSummary) -> String| e.after_capture.as_ref().map_or("-".into(), f);
         table.add_row(vec![
             i.to_string(),
             format!("{:.4}", e.tracking.mean_distance),
@@ -132,6 +143,8 @@ fn print_report(r: &EvalReport) {
             e.tracking.collisions.to_string(),
             format!("{:.3}", e.tracking.within_epsilon),
             cap,
+            after(|a| format!("{:.4}", a.mean_distance)),
+            after(|a| format!("{:.3}", a.within_epsilon)),
             format!("{:.4}", e.training_return),
         ]);
     }
@@ -146,6 +159,15 @@ fn print_report(r: &EvalReport) {
         "        mean AUV ({:.4}, {:.4}), mean target ({:.4}, {:.4})",
         t.mean_auv[0], t.mean_auv[1], t.mean_target[0], t.mean_target[1]
     );
+    println!("        collision violations per 2000-step simulation = {:.2}", p.collisions_per_2000_steps());
+    match (&p.after_capture, &p.steps_to_capture) {
+        (Some(a), Some(c)) => println!(
+            "after the first capture: d = {:.4} m, Var_d = {:.4}, within eps = {:.3}, CV = {}; \
+             first capture at step {:.0} on average ({:.0}-{:.0})",
+            a.mean_distance, a.var_distance, a.within_epsilon, a.collisions, c.mean, c.min, c.max
+        ),
+        _ => println!("after the first capture: no episode captured the target"),
+    }
     let ret = &p.training_return;
     println!(
         "        training-episode return: max {:.4} min {:.4} mean {:.4} var {:.6}",
@@ -252,5 +274,43 @@ mod tests {
         let (_, plain) = evaluate(cfg, scene.config_hash(), &mut Expert::new(cfg), None, settings).unwrap();
         assert!(plain.iter().all(|t| t.shadow.is_empty()));
         assert_eq!(plain[0].actions, traces[0].actions, "a shadow does not change the episode");
+    }
+
+    /// Counted from each episode's first capture, the statistics are those of the trace's steps
+    /// from that step on; an episode without a capture has none.
+    #[test]
+    fn after_capture_statistics_are_those_of_the_steps_from_the_first_capture_on() {
+        let scene = Scene::load("scene1").unwrap();
+        let cfg = scene.auv().unwrap();
+        let settings = EvalSettings { episodes: 2, steps: 1200, seed: 11 };
+        let (report, traces) =
+            evaluate(cfg, scene.config_hash(), &mut Expert::new(cfg), None, settings).unwrap();
+        let mut pooled = Vec::new();
+        for (e, t) in report.per_episode.iter().zip(&traces) {
+            let first = e.first_capture_step.expect("the expert captures within 1200 steps") as usize;
+            let after: Vec<f64> = t.distance[first - 1..].iter().map(|d| f64::from(*d)).collect();
+            let a = e.after_capture.as_ref().unwrap();
+            let mean = after.iter().sum::<f64>() / after.len() as f64;
+            assert!((a.mean_distance - mean).abs() < 1e-4, "{} vs {mean}", a.mean_distance);
+            assert!(a.mean_distance < e.tracking.mean_distance, "the approach is the far part");
+            assert!(a.within_epsilon >= e.tracking.within_epsilon);
+            pooled.extend(after);
+        }
+        let a = report.pooled.after_capture.as_ref().unwrap();
+        let mean = pooled.iter().sum::<f64>() / pooled.len() as f64;
+        assert!((a.mean_distance - mean).abs() < 1e-4);
+        let c = report.pooled.steps_to_capture.unwrap();
+        assert!(c.min >= 1.0 && c.max <= 1200.0 && c.min <= c.mean && c.mean <= c.max, "{c:?}");
+        let p = &report.pooled;
+        let per_sim = f64::from(p.tracking.collisions) * 2000.0 / 2400.0;
+        assert!((p.collisions_per_2000_steps() - per_sim).abs() < 1e-12);
+
+        // Five steps from a start at least 5 m away (epsilon 1 m): no capture, nothing after one.
+        let short = EvalSettings { steps: 5, ..settings };
+        let (straight, _) = evaluate(cfg, scene.config_hash(), &mut Straight, None, short).unwrap();
+        assert!(
+            straight.per_episode.iter().all(|e| e.first_capture_step.is_none() && e.after_capture.is_none())
+        );
+        assert!(straight.pooled.after_capture.is_none() && straight.pooled.steps_to_capture.is_none());
     }
 }

@@ -88,6 +88,10 @@ pub struct EpisodeStats {
     pub tracking: TrackingSummary,
     /// Step of the first capture, if any.
     pub first_capture_step: Option<u32>,
+    /// The statistics of the steps from the first capture on (`None` without a capture): the
+    /// tracking itself, without the approach from the start.
+    #[serde(default)]
+    pub after_capture: Option<TrackingSummary>,
     /// Return of eq. (11) over the episode as training would have run it: up to the first
     /// capture or collision, or the training step limit.
     pub training_return: f64,
@@ -103,8 +107,21 @@ pub struct Pooled {
     pub tracking: TrackingSummary,
     /// Fraction of episodes with a capture.
     pub capture_rate: f64,
+    /// Over every step from each episode's first capture on (`None` when no episode captured).
+    #[serde(default)]
+    pub after_capture: Option<TrackingSummary>,
+    /// Spread over the episodes with a capture of the step of their first capture.
+    #[serde(default)]
+    pub steps_to_capture: Option<Spread>,
     /// Spread of `training_return` over episodes.
     pub training_return: Spread,
+}
+
+impl Pooled {
+    /// Collision violations per simulation of 2000 steps, the N of the paper's eq. (13).
+    pub fn collisions_per_2000_steps(&self) -> f64 {
+        f64::from(self.tracking.collisions) * 2000.0 / self.steps.max(1) as f64
+    }
 }
 
 /// The report of `mag eval`; this is also its JSON form.
@@ -163,6 +180,8 @@ pub fn evaluate(
     let mut traces = Vec::with_capacity(settings.episodes as usize);
     let mut all = Tracking::default();
     let mut within_total = 0u64;
+    // From each episode's first capture on: moments, collisions, steps within epsilon.
+    let (mut all_after, mut collisions_after, mut within_after) = (Tracking::default(), 0u32, 0u64);
     for i in 0..settings.episodes {
         let seed = episode_seed(settings.seed, 0, u64::from(i));
         env.reset(seed, &mut obs)?;
@@ -171,6 +190,7 @@ pub fn evaluate(
             sh.reset();
         }
         let mut ep = Tracking::default();
+        let (mut ep_after, mut ep_collisions_after, mut ep_within_after) = (Tracking::default(), 0u32, 0u64);
         let mut trace = Trace::default();
         let (mut collisions, mut within) = (0u32, 0u64);
         let mut first_capture = None;
@@ -203,16 +223,25 @@ pub fn evaluate(
             if info.captured && first_capture.is_none() {
                 first_capture = Some(step);
             }
+            if first_capture.is_some() {
+                ep_after.push(info.distance, va, ta);
+                all_after.push(info.distance, va, ta);
+                ep_collisions_after += u32::from(info.collision);
+                ep_within_after += u64::from(info.captured);
+            }
             if !training_over {
                 ret += f64::from(out.reward);
                 training_over = info.captured || info.collision || step >= scene.episode.max_steps;
             }
         }
         within_total += within;
+        collisions_after += ep_collisions_after;
+        within_after += ep_within_after;
         per_episode.push(EpisodeStats {
             seed,
             tracking: ep.summary(collisions, within),
             first_capture_step: first_capture,
+            after_capture: first_capture.map(|_| ep_after.summary(ep_collisions_after, ep_within_after)),
             training_return: ret,
         });
         traces.push(trace);
@@ -223,6 +252,11 @@ pub fn evaluate(
         steps,
         tracking: all.summary(per_episode.iter().map(|e| e.tracking.collisions).sum(), within_total),
         capture_rate: per_episode.iter().filter(|e| e.first_capture_step.is_some()).count() as f64 / episodes,
+        after_capture: (all_after.distance.n > 0).then(|| all_after.summary(collisions_after, within_after)),
+        steps_to_capture: per_episode
+            .iter()
+            .any(|e| e.first_capture_step.is_some())
+            .then(|| Spread::of(per_episode.iter().filter_map(|e| e.first_capture_step).map(f64::from))),
         training_return: Spread::of(per_episode.iter().map(|e| e.training_return)),
     };
     let report = EvalReport {

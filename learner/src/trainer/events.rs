@@ -85,15 +85,33 @@ pub struct EventFile {
 }
 
 impl EventFile {
-    /// Creates `events.out.tfevents.<unix seconds>.<name>.<pid>` in `dir` (and `dir`). A writer
+    /// Creates `events.out.tfevents.<unix seconds>.<microseconds>.<name>.<pid>` in `dir` (and
+    /// `dir`), with a `.<n>` suffix if that name is taken. A writer
     /// resumed from a checkpoint taken at step `resumed_at` logs a session start just after it:
     /// TensorBoard keeps the points before a session start's step and drops the later ones.
     pub fn create(dir: &Path, name: &str, resumed_at: Option<u64>) -> std::io::Result<Self> {
         let named = |e| mag_protocol::run_dir::named(dir, e);
         std::fs::create_dir_all(dir).map_err(named)?;
-        let secs = now() as u64;
-        let path = dir.join(format!("events.out.tfevents.{secs:010}.{name}.{}", std::process::id()));
-        let file = File::create(&path).map_err(|e| mag_protocol::run_dir::named(&path, e))?;
+        // TensorBoard reads a folder's files in name order: the time to the microsecond keeps a
+        // restarted process's file (and its session start) after its predecessor's.
+        let t = now();
+        let base = format!(
+            "events.out.tfevents.{:010}.{:06}.{name}.{}",
+            t as u64,
+            (t.fract() * 1e6) as u64,
+            std::process::id()
+        );
+        // A process restarted within the same second under the same pid (pid 1 in a container)
+        // gets a file of its own, never its predecessor's truncated.
+        let mut n = 0;
+        let (path, file) = loop {
+            let path = dir.join(if n == 0 { base.clone() } else { format!("{base}.{n}") });
+            match File::options().write(true).create_new(true).open(&path) {
+                Ok(f) => break (path, f),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && n < 1000 => n += 1,
+                Err(e) => return Err(mag_protocol::run_dir::named(&path, e)),
+            }
+        };
         let mut w = Self { path, file };
         w.event(&Event {
             wall_time: now(),
@@ -177,6 +195,9 @@ mod tests {
         let s = events[2].summary.clone().unwrap();
         assert_eq!(events[2].step, 10);
         assert_eq!(s.value, vec![SummaryValue { tag: "approx_kl".into(), simple_value: Some(0.25) }]);
+        let again = EventFile::create(&dir, "test", None).unwrap();
+        assert_ne!(again.path, w.path, "a second writer in the same second gets its own file");
+        assert_eq!(std::fs::read(&w.path).unwrap(), bytes, "and leaves the first one whole");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }
