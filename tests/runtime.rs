@@ -381,6 +381,48 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
     assert_tensorboard_matches_csv(&out);
 }
 
+/// A checkpoint save of the learner service that fails (EIO from every fsync, injected with
+/// strace into the running learner after its checkpoint of update 2) is published on its
+/// metrics, which `mag monitor` shows; the learner stops without telling the actors to, `mag
+/// train` starts it again from the previous checkpoint and the run finishes.
+#[test]
+fn a_failed_checkpoint_save_of_the_learner_is_published_and_the_run_resumes_from_the_previous_one() {
+    if !Command::new("strace").arg("-V").output().is_ok_and(|o| o.status.success()) {
+        eprintln!("skipped: strace is not installed");
+        return;
+    }
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port().to_string();
+    let (out, child) = train_until("ckfail", 30_000, 2, &["--port", &port], 3);
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let monitor = Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args(["monitor", "--run", "ckfail", "--connect", &endpoint, "--every", "1", "--duration", "240"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let pid = find_process(&["learner", "--run", "ckfail"]).expect("the learner is running");
+    // Attached until the learner exits: every fsync of it fails from now on.
+    let strace = Command::new("strace")
+        .args(["-f", "-qq", "-o", "/dev/null", "-p", &pid.to_string()])
+        .args(["-e", "trace=fsync", "-e", "inject=fsync:error=EIO"])
+        .spawn()
+        .unwrap();
+    finish(child, Duration::from_secs(240));
+    let _ = strace.wait_with_output();
+    let s = summary(&out);
+    assert_eq!(s["finished"], serde_json::json!(true));
+    assert!(s["restarts"]["learner"].as_u64().unwrap() >= 1, "{s:#}");
+    let log = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
+    assert!(log.contains("Input/output error") && log.contains("learner resumes from"), "{log}");
+    assert_balanced(&s["accounting"]);
+    let o = monitor.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("learner/1: checkpoint save failed") && text.contains("Input/output error"),
+        "mag monitor did not show the failed save:\n{text}"
+    );
+}
+
 #[test]
 fn python_and_mag_monitor_clients_see_every_process_and_leave_when_the_run_ends() {
     let dir = scratch("monitors");

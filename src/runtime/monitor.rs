@@ -85,6 +85,8 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
     let mut latest: BTreeMap<String, serde_json::Value> = BTreeMap::new();
     let (mut returns, mut captures) = (Curve::default(), Curve::default());
     let mut ended = None;
+    // Failed checkpoint saves, kept on screen: the learner restarts and its metrics go on.
+    let mut failures: Vec<String> = Vec::new();
     let started = Instant::now();
     let mut last = Instant::now();
     loop {
@@ -93,6 +95,11 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
                 let (key, doc) = r?;
                 match doc {
                     Ok(v) => {
+                        if let Some(e) = v.get("checkpoint_error").and_then(|e| e.as_str()) {
+                            let name = key.rsplit("/metrics/").next().unwrap_or(&key);
+                            failures.push(format!("  {name}: checkpoint save failed: {e}"));
+                            continue;
+                        }
                         if key == keys.metrics(Role::Learner, 1) {
                             let steps = v.get("env_steps").and_then(|x| x.as_f64()).unwrap_or(0.0);
                             returns.push(steps, v.get("episodic_return").and_then(|x| x.as_f64()));
@@ -176,6 +183,9 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
             }
             for line in [returns.line("episodic_return"), captures.line("capture_rate")].into_iter().flatten()
             {
+                println!("{line}");
+            }
+            for line in &failures {
                 println!("{line}");
             }
         }

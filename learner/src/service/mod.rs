@@ -216,7 +216,8 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
     });
 
     let (chunk_tx, chunk_rx) = mpsc::channel::<TrajectoryChunk>(32);
-    let (done_tx, mut done_rx) = watch::channel(false);
+    // Set when the trainer ends: whether it ended well (its steps, or a stop) or with an error.
+    let (done_tx, mut done_rx) = watch::channel(None::<bool>);
     let trainer_thread = {
         let ctx = TrainCtx {
             trainer,
@@ -240,7 +241,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
         };
         tokio::task::spawn_blocking(move || {
             let result = train_loop(ctx);
-            let _ = done_tx.send(true);
+            let _ = done_tx.send(Some(result.is_ok()));
             result
         })
     };
@@ -266,7 +267,12 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
             _ = shutdown.changed() => Wake::Tick,
             _ = tokio::time::sleep(Duration::from_millis(500)) => Wake::Tick,
         };
-        if (*done_rx.borrow() || *shutdown.borrow() || stopped) && stop_sent_at.is_none() {
+        if *done_rx.borrow() == Some(false) {
+            // The trainer failed (a checkpoint that cannot be written, ...): the learner exits
+            // with its error to be started again, and the actors, not told to stop, wait for it.
+            break;
+        }
+        if (done_rx.borrow().is_some() || *shutdown.borrow() || stopped) && stop_sent_at.is_none() {
             // The trainer is done (or, on Ctrl-C / SIGTERM, saves and exits): stop taking work,
             // tell the actors, and book what they still send.
             stopped = true;
@@ -492,6 +498,27 @@ struct TrainCtx {
     sample_only: bool,
 }
 
+/// What the learner publishes on its training metrics when a checkpoint save fails.
+#[derive(Serialize)]
+struct CheckpointFailure {
+    role: &'static str,
+    /// The file and the error.
+    checkpoint_error: String,
+}
+
+/// Saves a checkpoint. A save that fails is also published on the training metrics
+/// (`checkpoint_error`) before its error stops the learner, which then resumes from the previous
+/// checkpoint: a monitor sees why the learner left, and a failed save never passes for done.
+fn save_checkpoint(ctx: &mut TrainCtx, metrics: &JsonPublisher) -> Result<(), ServiceError> {
+    let ck = ctx.trainer.checkpoint()?;
+    let Err(e) = ctx.ckdir.save(&ck) else { return Ok(()) };
+    let doc = CheckpointFailure { role: "learner", checkpoint_error: e.to_string() };
+    if let Err(pe) = ctx.handle.block_on(metrics.put(&doc)) {
+        tracing::warn!("the failed checkpoint save could not be published: {pe}");
+    }
+    Err(e.into())
+}
+
 /// Trains until the step count or a stop; returns what it received but did not train on.
 fn train_loop(mut ctx: TrainCtx) -> Result<Counts, ServiceError> {
     let (handle, keys) = (ctx.handle.clone(), ctx.keys.clone());
@@ -543,12 +570,12 @@ fn train_loop(mut ctx: TrainCtx) -> Result<Counts, ServiceError> {
         };
         handle.block_on(metrics.put(&doc))?;
         if record.checkpoint_due {
-            ctx.ckdir.save(&ctx.trainer.checkpoint()?)?;
+            save_checkpoint(&mut ctx, &metrics)?;
         }
     }
     // A run that reached its steps, or was asked to stop, ends with a checkpoint and the policy.
     ctx.trainer.finish();
-    ctx.ckdir.save(&ctx.trainer.checkpoint()?)?;
+    save_checkpoint(&mut ctx, &metrics)?;
     ctx.trainer.snapshot()?.save(&ctx.run_dir.policy())?;
     run_dir::write_json(&ctx.run_dir.learner_summary(), &ctx.trainer.summary())?;
     Ok(drain(&mut ctx.chunks, pending))
