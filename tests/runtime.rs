@@ -394,12 +394,25 @@ fn a_failed_checkpoint_save_of_the_learner_is_published_and_the_run_resumes_from
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port().to_string();
     let (out, child) = train_until("ckfail", 30_000, 2, &["--port", &port], 3);
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let monitor = Command::new(env!("CARGO_BIN_EXE_mag"))
+    let mut monitor = Command::new(env!("CARGO_BIN_EXE_mag"))
         .args(["monitor", "--run", "ckfail", "--connect", &endpoint, "--every", "1", "--duration", "240"])
         .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
+        .stderr(Stdio::null())
         .spawn()
         .unwrap();
+    // The failure is published once: wait until the monitor hears the learner's training metrics.
+    let (lines_tx, lines) = std::sync::mpsc::channel::<String>();
+    let stdout = std::io::BufReader::new(monitor.stdout.take().unwrap());
+    let reader = std::thread::spawn(move || {
+        use std::io::BufRead;
+        stdout.lines().map_while(Result::ok).for_each(|l| drop(lines_tx.send(l)));
+    });
+    let mut text = String::new();
+    while !text.contains("learner/1") {
+        let line = lines.recv_timeout(Duration::from_secs(60)).expect("mag monitor shows the learner");
+        text.push_str(&line);
+        text.push('\n');
+    }
     let pid = find_process(&["learner", "--run", "ckfail"]).expect("the learner is running");
     // Attached until the learner exits: every fsync of it fails from now on.
     let strace = Command::new("strace")
@@ -415,8 +428,9 @@ fn a_failed_checkpoint_save_of_the_learner_is_published_and_the_run_resumes_from
     let log = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
     assert!(log.contains("Input/output error") && log.contains("learner resumes from"), "{log}");
     assert_balanced(&s["accounting"]);
-    let o = monitor.wait_with_output().unwrap();
-    let text = String::from_utf8_lossy(&o.stdout);
+    monitor.wait().unwrap();
+    reader.join().unwrap();
+    text.extend(lines.try_iter().map(|l| l + "\n"));
     assert!(
         text.contains("learner/1: checkpoint save failed") && text.contains("Input/output error"),
         "mag monitor did not show the failed save:\n{text}"

@@ -516,6 +516,9 @@ fn save_checkpoint(ctx: &mut TrainCtx, metrics: &JsonPublisher) -> Result<(), Se
     if let Err(pe) = ctx.handle.block_on(metrics.put(&doc)) {
         tracing::warn!("the failed checkpoint save could not be published: {pe}");
     }
+    // The process exits with the error next: let the message leave the transmission queue first
+    // (as an actor does with its last chunks; longer, as the process may be slowed by a tracer).
+    std::thread::sleep(Duration::from_secs(2));
     Err(e.into())
 }
 
