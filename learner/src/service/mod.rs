@@ -330,7 +330,13 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
                                     match permit {
                                         Ok(p) => p.send(c),
                                         // The trainer has ended; what is left is booked after the stop.
-                                        Err(_) => stopped = true,
+                                        // Whether it ended well decides whether the actors are told
+                                        // to stop: wait for its word (sent just after this channel
+                                        // closes).
+                                        Err(_) => {
+                                            let _ = done_rx.wait_for(|d| d.is_some()).await;
+                                            stopped = true;
+                                        }
                                     }
                                     break;
                                 }
@@ -350,7 +356,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
                 members: live_members(&live),
                 accounting: &books,
                 balanced: books.balanced(),
-                stopping: stopped,
+                stopping: stop_sent_at.is_some(),
             };
             metrics.put(&doc).await?;
         }
