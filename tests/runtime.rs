@@ -54,6 +54,11 @@ fn finish(child: Child, limit: Duration) -> String {
     text
 }
 
+/// A loopback port free now, for a run's `--port`.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
 /// SIGKILL to a process this test started.
 fn kill(pid: i32) {
     signal(pid, nix::sys::signal::Signal::SIGKILL);
@@ -391,7 +396,7 @@ fn a_failed_checkpoint_save_of_the_learner_is_published_and_the_run_resumes_from
         eprintln!("skipped: strace is not installed");
         return;
     }
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port().to_string();
+    let port = free_port().to_string();
     let (out, child) = train_until("ckfail", 30_000, 2, &["--port", &port], 3);
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let mut monitor = Command::new(env!("CARGO_BIN_EXE_mag"))
@@ -442,7 +447,7 @@ fn python_and_mag_monitor_clients_see_every_process_and_leave_when_the_run_ends(
     let dir = scratch("monitors");
     let cfg = config(&dir, 20_000);
     let out = dir.join("run");
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port().to_string();
+    let port = free_port().to_string();
     let run = train(&cfg, &out, 2, &["--run", "monitors", "--port", &port]);
     wait_for_updates(&out, 1, Duration::from_secs(120));
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -485,7 +490,7 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_of_another_
     let cfg = config(&dir, 30_000);
     let out = dir.join("run");
     let run = "garbage";
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = free_port();
     let child = train(&cfg, &out, 2, &["--run", run, "--port", &port.to_string()]);
     wait_for_updates(&out, 1, Duration::from_secs(120));
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
@@ -582,7 +587,7 @@ fn the_learner_waits_for_a_missing_discriminator_with_a_warning_and_goes_on_when
     let cfg = config(&dir, 8_000);
     let out = dir.join("run");
     std::fs::create_dir_all(&out).unwrap();
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let log = |name: &str| std::fs::File::create(out.join(name)).unwrap();
     let spawn = |args: &[&str], name: &str| {
@@ -982,7 +987,7 @@ fn chaos_run(name: &str, steps: u64, chaos: bool) -> (serde_json::Value, Vec<Str
     use nix::sys::signal::Signal;
     use rand::{Rng, SeedableRng};
     let (dir, cfg, out) = folder_with_demos(name, steps);
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let (cfg, o) = (cfg.to_str().unwrap().to_owned(), out.to_str().unwrap().to_owned());
     let client = |role: &str| -> Vec<String> {
