@@ -5,6 +5,7 @@ mod bench;
 mod bench_learner;
 mod bench_protocol;
 mod bench_runtime;
+mod certs;
 mod demo;
 mod eval;
 mod experiment;
@@ -51,6 +52,8 @@ enum Command {
     Discriminator(runtime::discriminator::DiscriminatorArgs),
     /// A Zenoh router for runs across hosts.
     Router(runtime::router::RouterArgs),
+    /// Make a secure run's authority, certificates, passwords and Zenoh configs (`--secure DIR`).
+    Certs(certs::CertsArgs),
     /// Live table of a run's metrics.
     Monitor(runtime::monitor::MonitorArgs),
     /// Measure throughput.
@@ -70,12 +73,15 @@ fn block_on(f: impl std::future::Future<Output = anyhow::Result<()>>) -> anyhow:
 fn main() -> std::process::ExitCode {
     // mag's own INFO lines; zenoh's from WARN up (its INFO lines are for zenoh's developers).
     // RUST_LOG replaces this.
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .with_writer(|| progress::LogWriter)
+    // Denials of a secure router's access rules are said at WARN too (see runtime::denials).
+    use tracing_subscriber::layer::SubscriberExt;
+    use tracing_subscriber::util::SubscriberInitExt;
+    use tracing_subscriber::Layer;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+    tracing_subscriber::registry()
+        .with(tracing_subscriber::fmt::layer().with_writer(|| progress::LogWriter).with_filter(filter))
+        .with(runtime::denials::Denials::default().with_filter(runtime::denials::Denials::filter()))
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
@@ -89,6 +95,7 @@ fn main() -> std::process::ExitCode {
         Command::Learner(a) => block_on(runtime::learner::run(a)),
         Command::Discriminator(a) => block_on(runtime::discriminator::run(a)),
         Command::Router(a) => block_on(runtime::router::run(a)),
+        Command::Certs(a) => certs::run(a),
         Command::Monitor(a) => block_on(runtime::monitor::run(a)),
         Command::Bench(a) => bench::run(a),
         Command::Scene { scene } => {

@@ -531,7 +531,12 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_of_another_
             next_obs: Floats(vec![0.0; 23]),
         };
         p.put(&nan).await.unwrap();
-        // Closed once the learner's books show all six: none is lost in the closing session.
+        // A chunk naming actor 78 on actor 77's key, and one of 77's stream numbered a million
+        // (were it the stream's position, 77's later chunks would all be duplicates).
+        p.put(&TrajectoryChunk { actor: 78, ..nan.clone() }).await.unwrap();
+        let far = TrajectoryChunk { seq: 1_000_000, obs: Floats(vec![0.0; 23]), ..nan.clone() };
+        p.put(&far).await.unwrap();
+        // Closed once the learner's books show all eight: none is lost in the closing session.
         let t = Instant::now();
         loop {
             assert!(t.elapsed() < Duration::from_secs(30), "the learner never booked the garbage");
@@ -541,7 +546,10 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_of_another_
             let a = &doc["accounting"];
             let undecodable: u64 =
                 a["undecodable"].as_object().map_or(0, |m| m.values().filter_map(|v| v.as_u64()).sum());
-            if undecodable >= 5 && a["invalid"]["non_finite"]["chunks"].as_u64() == Some(1) {
+            if undecodable >= 5
+                && a["invalid"]["non_finite"]["chunks"].as_u64() == Some(1)
+                && a["foreign"]["beyond_window"]["chunks"].as_u64() == Some(1)
+            {
                 break;
             }
         }
@@ -578,6 +586,10 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_of_another_
     assert_eq!(undecodable, 5, "{a:#}");
     assert_eq!(a["invalid"]["non_finite"]["chunks"], serde_json::json!(1), "{a:#}");
     assert_eq!(a["invalid_by_actor"]["77"]["non_finite"]["chunks"], serde_json::json!(1), "{a:#}");
+    assert_eq!(a["foreign"]["key"]["chunks"], serde_json::json!(1), "{a:#}");
+    assert_eq!(a["foreign"]["beyond_window"]["chunks"], serde_json::json!(1), "{a:#}");
+    assert!(a["published_by_actor"].get("78").is_none(), "{a:#}");
+    assert!(learner.contains("is not its own (key)"), "{learner}");
     assert_balanced(&s["accounting"]);
 }
 

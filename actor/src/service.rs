@@ -88,6 +88,8 @@ struct ActorMetrics {
     /// broadcasts had brought (a lost broadcast).
     policy_fetches: u64,
     leases_expired: u64,
+    /// Policy updates refused: of another run, invalid, or of other observation or action sizes.
+    policies_refused: u64,
     sps: f64,
     /// Mean return of the episodes finished since the previous metrics (NaN: none).
     episodic_return: f64,
@@ -107,6 +109,9 @@ pub struct ActorReport {
     pub policy_fetches: u64,
     /// Times the learner's lease on this actor expired, each ending an incarnation.
     pub leases_expired: u64,
+    /// Broadcast policy updates refused (see `metrics/actor/<id>`'s `policies_refused`).
+    #[serde(default)]
+    pub policies_refused: u64,
     /// Per environment stream of the last incarnation: what it published (its ledger). The
     /// `published_*` counts are their sums.
     pub streams: Vec<StreamTally>,
@@ -170,6 +175,7 @@ struct Totals {
     captures: u64,
     policy_fetches: u64,
     leases_expired: u64,
+    policies_refused: u64,
     returns: Vec<f64>,
 }
 
@@ -279,6 +285,20 @@ async fn fetch_policy(
         }
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
+}
+
+/// Whether to act with a policy update: `Ok(true)` if it is newer than the version `held`,
+/// `Ok(false)` if not (versions only grow within a run, as a resumed learner goes on above what
+/// its predecessor broadcast: an older one is a reordered or replayed message), and why it is
+/// refused if it is of another run, does not validate, or does not take this actor's
+/// observations and give its actions (its forward pass would read them wrongly).
+fn adoptable(u: &PolicyUpdate, run: &str, held: u64) -> Result<bool, String> {
+    if u.run != run {
+        return Err(format!("it is of run '{}'", u.run));
+    }
+    u.snapshot.validate().map_err(|e| e.to_string())?;
+    ShapeMismatch::check(&u.snapshot, AUV_OBS_DIM, AUV_ACT_DIM).map_err(|e| e.to_string())?;
+    Ok(u.snapshot.version > held)
 }
 
 pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Result<(), ActorError> {
@@ -449,18 +469,25 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
         }
         // Swap in the newest policy that arrived.
         while let Some(r) = policies.try_recv() {
-            match r.message {
-                // Versions only grow within a run (a resumed learner goes on above what its
-                // predecessor broadcast): an older one is a reordered or replayed message.
-                Ok(u)
-                    if u.run == run
-                        && u.snapshot.validate().is_ok()
-                        && u.snapshot.version > policy.version =>
-                {
-                    policy = u.snapshot;
+            let verdict = r.message.map_err(|e| format!("undecodable: {e}")).and_then(|u| {
+                let fits = adoptable(&u, &run, policy.version)?;
+                Ok(fits.then_some(u.snapshot))
+            });
+            match verdict {
+                Ok(Some(p)) => policy = p,
+                Ok(None) => {}
+                Err(why) => {
+                    totals.policies_refused += 1;
+                    // Every refusal is counted; the log says the first and then every power of
+                    // two, so that a flood of them cannot flood it.
+                    if totals.policies_refused.is_power_of_two() {
+                        tracing::warn!(
+                            "actor {id}: policy update on {} refused ({} so far): {why}",
+                            r.key,
+                            totals.policies_refused
+                        );
+                    }
                 }
-                Ok(_) => {}
-                Err(e) => tracing::warn!("undecodable policy update: {e}"),
             }
         }
         if behind.due(policy.version) {
@@ -474,12 +501,7 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
             )
             .await?
             {
-                Some(Ok(u))
-                    if u.run == run
-                        && u.snapshot.version > policy.version
-                        && u.snapshot.validate().is_ok()
-                        && ShapeMismatch::check(&u.snapshot, od, ad).is_ok() =>
-                {
+                Some(Ok(u)) if adoptable(&u, &run, policy.version) == Ok(true) => {
                     tracing::info!(
                         "actor {id} missed the broadcast of policy {}; fetched version {}",
                         behind.learner_version,
@@ -540,6 +562,7 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
                 captures: totals.captures,
                 policy_fetches: totals.policy_fetches,
                 leases_expired: totals.leases_expired,
+                policies_refused: totals.policies_refused,
                 sps: totals.steps as f64 / started.elapsed().as_secs_f64(),
                 episodic_return: mean_or_nan(totals.returns[reported_returns..].iter().copied()),
                 policy_version: policy.version,
@@ -565,6 +588,7 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
             captures: totals.captures,
             policy_fetches: totals.policy_fetches,
             leases_expired: totals.leases_expired,
+            policies_refused: totals.policies_refused,
             streams,
         };
         mag_protocol::run_dir::write_json(path, &report)?;

@@ -156,3 +156,69 @@ async fn a_broadcast_the_actor_missed_is_noticed_from_the_credits_and_fetched() 
     assert!(r.policy_fetches >= 1, "{r:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A broadcast policy of another observation size (valid in itself) is refused and counted:
+/// the actor neither panics nor acts with it, and takes the next one that fits.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_broadcast_policy_of_another_observation_size_is_refused_and_counted_without_a_panic() {
+    let keys = RunKeys::new("shape").unwrap();
+    let (learner, endpoint) = stand_in(&keys).await;
+    let server = Server::declare(&learner, keys.policy_latest(), 8).await.unwrap();
+    tokio::spawn(async move {
+        while let Ok(q) = server.next().await {
+            let _ = transport::reply(q, &PolicyUpdate { run: "shape".into(), snapshot: snapshot(1) }).await;
+        }
+    });
+    let chunks = Subscriber::<TrajectoryChunk>::declare(&learner, keys.trajectories(), 256, DEFAULT_LIMIT)
+        .await
+        .unwrap();
+    let credits = Publisher::<Credit>::declare(&learner, keys.credit(0)).await.unwrap();
+    let policies = Publisher::<PolicyUpdate>::declare(&learner, keys.policy()).await.unwrap();
+    let mut other = snapshot(5);
+    other.obs_dim = 5;
+    other.obs_mean = Floats(vec![0.0; 5]);
+    other.obs_std = Floats(vec![1.0; 5]);
+    other.weights = Floats(vec![0.01; other.parameter_count()]);
+    other.validate().expect("a valid policy, only of another shape");
+
+    let dir = std::env::temp_dir().join(format!("mag-actor-shape-{}", std::process::id()));
+    let report = dir.join("actor-0.json");
+    let (stop, stop_rx) = tokio::sync::watch::channel(false);
+    let actor = tokio::spawn(service::run(settings("scene1", endpoint, &keys, Some(report.clone())), stop_rx));
+    let mut versions = Vec::new();
+    tokio::time::timeout(Duration::from_secs(30), async {
+        loop {
+            let c = chunks.recv().await.unwrap().message.unwrap();
+            versions.push(c.policy_version);
+            match versions.len() {
+                4 => {
+                    policies.put(&PolicyUpdate { run: "shape".into(), snapshot: other.clone() }).await.unwrap();
+                }
+                20 => {
+                    policies.put(&PolicyUpdate { run: "shape".into(), snapshot: snapshot(6) }).await.unwrap();
+                }
+                _ => {}
+            }
+            if c.policy_version == 6 {
+                return;
+            }
+            let credit = Credit {
+                run: "shape".into(),
+                actor: 0,
+                incarnation: c.incarnation,
+                env: c.env,
+                until_seq: c.seq + 5,
+                policy_version: 1,
+            };
+            credits.put(&credit).await.unwrap();
+        }
+    })
+    .await
+    .expect("the actor took the policy that fits");
+    stop.send(true).unwrap();
+    actor.await.unwrap().expect("the actor ends well");
+    assert!(!versions.contains(&5), "acted with the policy of 5 observations: {versions:?}");
+    let r: ActorReport = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(r.policies_refused, 1, "{r:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

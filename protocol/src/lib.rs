@@ -7,7 +7,7 @@
 //! handshake a joining process makes ([`handshake`]). Nothing
 //! here depends on a simulator or on a tensor library. The [`checkpoint`] container is shared by
 //! the processes that train; the run folder's files are named in [`run_dir`], the seeds a run
-//! derives in [`seeds`].
+//! derives in [`seeds`], a secure run's certificates, passwords and access rules in [`secure`].
 
 pub mod atomic_file;
 pub mod checkpoint;
@@ -20,6 +20,7 @@ pub mod hash;
 pub mod keys;
 pub mod message;
 pub mod run_dir;
+pub mod secure;
 pub mod seeds;
 pub mod snapshot;
 pub mod spaces;

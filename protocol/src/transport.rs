@@ -23,6 +23,7 @@ use zenoh::query::Queryable;
 use zenoh::sample::{Sample, SampleKind};
 
 use crate::codec::{self, CodecError, Message};
+use crate::secure::{Principal, SecureDir, SecureError};
 
 /// How this process joins the Zenoh network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -63,6 +64,17 @@ pub struct TransportConfig {
     pub multicast_scouting: bool,
     /// A Zenoh JSON5 config file applied first; the fields above then override it.
     pub config_file: Option<PathBuf>,
+    /// A secure run's folder and who this process is in it: TLS with client certificates, a
+    /// password, and on the router the access rules (see [`crate::secure`]). Default none: plain
+    /// TCP, which `open` warns about when an endpoint leaves this machine.
+    pub secure: Option<Secure>,
+}
+
+/// The security settings of one process.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Secure {
+    pub dir: SecureDir,
+    pub principal: Principal,
 }
 
 impl Default for TransportConfig {
@@ -73,6 +85,7 @@ impl Default for TransportConfig {
             connect: Vec::new(),
             multicast_scouting: false,
             config_file: None,
+            secure: None,
         }
     }
 }
@@ -82,6 +95,10 @@ impl Default for TransportConfig {
 pub enum TransportError {
     #[error("zenoh config: {0}")]
     Config(String),
+    #[error(transparent)]
+    Secure(#[from] SecureError),
+    #[error("--secure: {0}")]
+    NotSecure(String),
     #[error("opening the zenoh session: {0}")]
     Open(String),
     #[error("declaring {what} on '{key}': {message}")]
@@ -106,6 +123,12 @@ pub fn zenoh_config(cfg: &TransportConfig) -> Result<zenoh::Config, TransportErr
             .map_err(|e| TransportError::Config(format!("{}: {e}", path.display())))?,
         None => zenoh::Config::default(),
     };
+    if let Some(sec) = &cfg.secure {
+        check_secure(cfg, sec)?;
+        for (key, value) in sec.dir.settings(sec.principal)? {
+            c.insert_json5(key, &value.to_string()).map_err(err)?;
+        }
+    }
     let json = |v: &[String]| serde_json_list(v);
     c.insert_json5("mode", &format!("\"{}\"", cfg.mode.as_str())).map_err(err)?;
     c.insert_json5("scouting/multicast/enabled", if cfg.multicast_scouting { "true" } else { "false" })
@@ -127,6 +150,38 @@ pub fn zenoh_config(cfg: &TransportConfig) -> Result<zenoh::Config, TransportErr
         c.insert_json5("connect/timeout_ms", "-1").map_err(err)?;
     }
     Ok(c)
+}
+
+/// A secure process is the router or one of its clients, and every endpoint is QUIC (TLS 1.3): a peer
+/// would link to other peers directly, where the router's access rules do not reach.
+fn check_secure(cfg: &TransportConfig, sec: &Secure) -> Result<(), TransportError> {
+    let router = sec.principal == Principal::Router;
+    let mode_fits = if router { cfg.mode == Mode::Router } else { cfg.mode == Mode::Client };
+    if !mode_fits {
+        let want = if router { "router" } else { "client" };
+        return Err(TransportError::NotSecure(format!(
+            "the {} runs in {want} mode, not {} (a secure run goes through its router)",
+            sec.principal,
+            cfg.mode.as_str()
+        )));
+    }
+    let prefix = format!("{}/", crate::secure::PROTOCOL);
+    if let Some(e) = cfg.listen.iter().chain(&cfg.connect).find(|e| !e.starts_with(&prefix)) {
+        return Err(TransportError::NotSecure(format!("endpoint '{e}' is not secure: use {prefix}HOST:PORT")));
+    }
+    if !router && cfg.connect.is_empty() {
+        return Err(TransportError::NotSecure(format!("no router to connect to: give --connect {prefix}HOST:PORT")));
+    }
+    Ok(())
+}
+
+/// Whether a plain (not `--secure`) session has an endpoint off this machine: what it sends can
+/// be read, and its keys written, by anyone who reaches it.
+pub fn plain_off_machine(cfg: &TransportConfig) -> Option<&str> {
+    if cfg.secure.is_some() {
+        return None;
+    }
+    cfg.listen.iter().chain(&cfg.connect).find(|e| !is_loopback_endpoint(e)).map(String::as_str)
 }
 
 /// Where a peer listens when told nothing. Peers learn each other's listening addresses by
@@ -157,6 +212,12 @@ fn serde_json_list(v: &[String]) -> String {
 
 /// Opens a session.
 pub async fn open(cfg: &TransportConfig) -> Result<Session, TransportError> {
+    if let Some(e) = plain_off_machine(cfg) {
+        tracing::warn!(
+            "endpoint {e} leaves this machine in plain text: anyone who reaches it can read the run and \
+             put on its keys (stop it, send policies); see `mag certs` and --secure"
+        );
+    }
     zenoh::open(zenoh_config(cfg)?).await.map_err(|e| TransportError::Open(e.to_string()))
 }
 
@@ -437,6 +498,46 @@ pub async fn query<Q: Message, R: Message>(
         }
     }
     Ok(None)
+}
+
+/// What [`query_fitting`] got: the first reply that fitted, and why each other one did not.
+#[derive(Debug)]
+pub struct Fitting<R> {
+    pub reply: Option<R>,
+    pub refused: Vec<String>,
+}
+
+/// Sends a query and returns the first reply that decodes as `R` and that `fits` accepts,
+/// waiting for the others within `timeout`; every reply is kept apart (no consolidation), so
+/// that a bad answer from anyone cannot hide a good one.
+pub async fn query_fitting<Q: Message, R: Message>(
+    session: &Session,
+    key: &str,
+    payload: Option<&Q>,
+    timeout: Duration,
+    limit: usize,
+    mut fits: impl FnMut(&R) -> Result<(), String>,
+) -> Result<Fitting<R>, TransportError> {
+    let mut get = session.get(key).timeout(timeout).consolidation(zenoh::query::ConsolidationMode::None);
+    if let Some(msg) = payload {
+        let bytes =
+            codec::encode(msg).map_err(|source| TransportError::Encode { key: key.to_owned(), source })?;
+        get = get.payload(bytes);
+    }
+    let replies =
+        get.await.map_err(|e| TransportError::Send { key: key.to_owned(), message: e.to_string() })?;
+    let mut refused = Vec::new();
+    while let Ok(reply) = replies.recv_async().await {
+        let Ok(sample) = reply.result() else { continue };
+        match codec::decode_with_limit::<R>(&sample.payload().to_bytes(), limit) {
+            Ok(r) => match fits(&r) {
+                Ok(()) => return Ok(Fitting { reply: Some(r), refused }),
+                Err(why) => refused.push(why),
+            },
+            Err(e) => refused.push(format!("undecodable: {e}")),
+        }
+    }
+    Ok(Fitting { reply: None, refused })
 }
 
 /// Declares this process's liveliness token; dropping it (or the process dying) removes it.

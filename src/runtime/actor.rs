@@ -45,7 +45,7 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
         chunk_steps: a.chunk_steps,
         window: a.window,
         report: a.report,
-        transport: a.net.transport()?,
+        transport: a.net.transport(mag_protocol::secure::Principal::Actor)?,
         keys: a.net.keys()?,
     };
     Ok(service::run(settings, net::shutdown_signal()).await?)

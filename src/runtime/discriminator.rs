@@ -46,7 +46,7 @@ pub async fn run(a: DiscriminatorArgs) -> anyhow::Result<()> {
         seed: mag_protocol::seeds::discriminator(cfg.seed),
         expert,
         run_dir,
-        transport: a.net.transport()?,
+        transport: a.net.transport(mag_protocol::secure::Principal::Discriminator)?,
         keys: a.net.keys()?,
         checkpoint_every: a.checkpoint_every,
     };

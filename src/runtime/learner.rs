@@ -53,7 +53,7 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
     let settings = LearnerSettings {
         trainer,
         run_dir,
-        transport: a.net.transport()?,
+        transport: a.net.transport(mag_protocol::secure::Principal::Learner)?,
         keys: a.net.keys()?,
         dims: (AUV_OBS_DIM, AUV_ACT_DIM),
         expert,

@@ -3,6 +3,7 @@
 //! which supervises them all on one machine.
 
 pub mod actor;
+pub mod denials;
 pub mod discriminator;
 pub mod learner;
 pub mod ledger;

@@ -79,7 +79,7 @@ impl Curve {
 pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
     let keys = a.net.keys()?;
     let mut shutdown = net::shutdown_signal();
-    let session = transport::open(&a.net.transport()?).await?;
+    let session = transport::open(&a.net.transport(mag_protocol::secure::Principal::Monitor)?).await?;
     let sub = JsonSubscriber::declare(&session, keys.all_metrics(), 256).await?;
     let members = Members::watch(&session, keys.members(), 256).await?;
     let mut latest: BTreeMap<String, serde_json::Value> = BTreeMap::new();

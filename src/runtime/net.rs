@@ -5,7 +5,8 @@ use std::path::PathBuf;
 
 use clap::Args;
 use mag_protocol::keys::RunKeys;
-use mag_protocol::transport::{Mode, TransportConfig};
+use mag_protocol::secure::{Principal, SecureDir};
+use mag_protocol::transport::{Mode, Secure, TransportConfig};
 use tokio::sync::watch;
 
 /// Zenoh session flags of every process.
@@ -20,20 +21,25 @@ pub struct NetArgs {
     /// Endpoint to listen on, e.g. `tcp/0.0.0.0:7447` (repeatable).
     #[arg(long)]
     pub listen: Vec<String>,
-    /// `peer` (default) or `client` (through a router only).
-    #[arg(long, default_value = "peer")]
-    pub mode: String,
+    /// `peer` (default) or `client` (through a router only; the default with `--secure`).
+    #[arg(long)]
+    pub mode: Option<String>,
     /// A Zenoh JSON5 config file, applied before the flags above.
     #[arg(long)]
     pub zenoh_config: Option<PathBuf>,
+    /// A secure run's folder made by `mag certs`: the process joins as a client of the run's
+    /// router over QUIC, TLS 1.3 (`--connect quic/HOST:PORT`) with its role's certificate and password.
+    #[arg(long, value_name = "DIR")]
+    pub secure: Option<PathBuf>,
 }
 
 impl NetArgs {
-    pub fn transport(&self) -> anyhow::Result<TransportConfig> {
-        let mode = match self.mode.as_str() {
-            "peer" => Mode::Peer,
-            "client" => Mode::Client,
-            other => anyhow::bail!("--mode '{other}': use peer or client (`mag router` runs a router)"),
+    /// The session settings of a process of role `principal`.
+    pub fn transport(&self, principal: Principal) -> anyhow::Result<TransportConfig> {
+        let mode = match (self.mode.as_deref(), &self.secure) {
+            (None, Some(_)) | (Some("client"), _) => Mode::Client,
+            (None, None) | (Some("peer"), _) => Mode::Peer,
+            (Some(other), _) => anyhow::bail!("--mode '{other}': use peer or client (`mag router` runs a router)"),
         };
         Ok(TransportConfig {
             mode,
@@ -41,6 +47,7 @@ impl NetArgs {
             connect: self.connect.clone(),
             multicast_scouting: false,
             config_file: self.zenoh_config.clone(),
+            secure: self.secure.as_ref().map(|d| Secure { dir: SecureDir::new(d), principal }),
         })
     }
 

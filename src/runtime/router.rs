@@ -1,15 +1,18 @@
 //! `mag router`: a Zenoh router (zenoh's own router mode) for runs across hosts; `zenohd`
-//! works as well. Every other process connects to it with `--connect tcp/HOST:PORT`.
+//! works as well. Every other process connects to it with `--connect tcp/HOST:PORT`, or in a
+//! secure run (`--secure DIR`) `--connect quic/HOST:PORT`.
 
 use clap::Args;
-use mag_protocol::transport::{self, Mode, TransportConfig};
+use mag_protocol::secure::{Principal, SecureDir};
+use mag_protocol::transport::{self, Mode, Secure, TransportConfig};
 
 use super::net;
 
 #[derive(Args, Debug)]
 pub struct RouterArgs {
-    /// Endpoints to listen on (repeatable).
-    #[arg(long, default_value = "tcp/0.0.0.0:7447")]
+    /// Endpoints to listen on (repeatable). Default `tcp/0.0.0.0:7447`, with `--secure`
+    /// `quic/0.0.0.0:7447`.
+    #[arg(long)]
     pub listen: Vec<String>,
     /// Other routers to connect to (repeatable).
     #[arg(long)]
@@ -17,19 +20,36 @@ pub struct RouterArgs {
     /// A Zenoh JSON5 config file applied before the flags above.
     #[arg(long)]
     pub zenoh_config: Option<std::path::PathBuf>,
+    /// A secure run's folder made by `mag certs`: QUIC (TLS 1.3) only, client certificates of the run's
+    /// authority and passwords required, and the access rules of every role enforced here.
+    #[arg(long, value_name = "DIR")]
+    pub secure: Option<std::path::PathBuf>,
 }
 
 pub async fn run(a: RouterArgs) -> anyhow::Result<()> {
+    let listen = if !a.listen.is_empty() {
+        a.listen.clone()
+    } else if a.secure.is_some() {
+        vec!["quic/0.0.0.0:7447".to_owned()]
+    } else {
+        vec!["tcp/0.0.0.0:7447".to_owned()]
+    };
     let cfg = TransportConfig {
         mode: Mode::Router,
-        listen: a.listen.clone(),
+        listen: listen.clone(),
         connect: a.connect,
         multicast_scouting: false,
         config_file: a.zenoh_config,
+        secure: a.secure.map(|d| Secure { dir: SecureDir::new(d), principal: Principal::Router }),
     };
     let mut shutdown = net::shutdown_signal();
     let session = transport::open(&cfg).await?;
-    tracing::info!("router {} listening on {}", session.zid(), a.listen.join(", "));
+    tracing::info!(
+        "router {} listening on {}{}",
+        session.zid(),
+        listen.join(", "),
+        if cfg.secure.is_some() { " (secure: QUIC/TLS 1.3, client certificates, access rules)" } else { "" }
+    );
     let _ = shutdown.changed().await;
     transport::close(session, transport::CLOSE_TIMEOUT).await?;
     Ok(())

@@ -16,7 +16,8 @@ use mag_learner::service::accounting::BooksReport;
 use mag_learner::trainer::TrainingSummary;
 use mag_protocol::run_dir::{self, RunDir};
 use mag_protocol::snapshot::PolicySnapshot;
-use mag_protocol::transport::{self, JsonSubscriber, Mode, TransportConfig};
+use mag_protocol::secure::{Principal, SecureDir};
+use mag_protocol::transport::{self, JsonSubscriber, Mode, Secure, TransportConfig};
 use nix::sys::prctl;
 use nix::sys::signal::{self, Signal};
 use nix::unistd::Pid;
@@ -64,6 +65,10 @@ pub struct TrainArgs {
     /// Seconds an actor may stay silent before the learner drops it (`mag learner --lease`).
     #[arg(long, default_value_t = 10.0)]
     pub lease: f64,
+    /// A secure run's folder made by `mag certs`: a router on the loopback port enforces the
+    /// access rules, and every process joins it over QUIC (TLS 1.3) with its role's certificate.
+    #[arg(long, value_name = "DIR")]
+    pub secure: Option<PathBuf>,
 }
 
 /// A supervised child process.
@@ -173,17 +178,30 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         })
     });
     let port = if a.port == 0 { free_port()? } else { a.port };
-    let endpoint = format!("tcp/127.0.0.1:{port}");
     let s = |v: &str| v.to_owned();
+    // Plain: the learner listens and the others are its peers. Secure: a router listens and
+    // everyone is its client, so that its access rules see every message.
+    let (endpoint, secure) = match &a.secure {
+        None => (format!("tcp/127.0.0.1:{port}"), Vec::new()),
+        Some(dir) => {
+            // A missing file is said now, not in every child's log.
+            for p in [Principal::Router, Principal::Learner, Principal::Actor, Principal::Monitor] {
+                SecureDir::new(dir).settings(p)?;
+            }
+            (format!("quic/127.0.0.1:{port}"), vec![s("--secure"), dir.display().to_string()])
+        }
+    };
     let common = |extra: &[String]| -> Vec<String> {
         let mut v = vec![s("--run"), run_id.clone(), s("--config"), config_path.display().to_string()];
         v.extend_from_slice(extra);
+        v.extend_from_slice(&secure);
         v
     };
+    let learner_link = if a.secure.is_some() { s("--connect") } else { s("--listen") };
     let mut learner_args = common(&[
         s("--out"),
         out.display().to_string(),
-        s("--listen"),
+        learner_link,
         endpoint.clone(),
         s("--lease"),
         a.lease.to_string(),
@@ -217,20 +235,38 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
             )
         })
         .collect();
+    let mut router = a.secure.as_ref().map(|dir| {
+        let args = vec![s("router"), s("--listen"), endpoint.clone(), s("--secure"), dir.display().to_string()];
+        Proc::new("router", args, &run_dir)
+    });
     let started = Instant::now();
-    learner.start()?;
-    // Peers connect once the learner listens.
+    // Peers connect once the learner (or, secure, the router) listens.
+    let first = match &mut router {
+        Some(r) => r,
+        None => &mut learner,
+    };
+    first.start()?;
     let addr = format!("127.0.0.1:{port}");
     let t = Instant::now();
-    while std::net::TcpStream::connect(&addr).is_err() {
-        if let Some(st) = learner.ended() {
-            anyhow::bail!("the learner exited at start ({st}); see {}", learner.log.display());
+    // A QUIC (UDP) listener cannot be probed with a connection: the router says in its log when
+    // it listens.
+    let listening = |p: &Proc| match p.name.as_str() {
+        "router" => std::fs::read_to_string(&p.log).is_ok_and(|l| l.contains(" listening on ")),
+        _ => std::net::TcpStream::connect(&addr).is_ok(),
+    };
+    while !listening(first) {
+        if let Some(st) = first.ended() {
+            anyhow::bail!("the {} exited at start ({st}); see {}", first.name, first.log.display());
         }
         anyhow::ensure!(
             t.elapsed() < Duration::from_secs(60),
-            "the learner did not listen on {endpoint} within 60 s"
+            "the {} did not listen on {endpoint} within 60 s",
+            first.name
         );
         tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    if router.is_some() {
+        learner.start()?;
     }
     if let Some(d) = &mut disc {
         d.start()?;
@@ -248,8 +284,12 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         logs.display()
     );
 
-    let tc =
-        TransportConfig { mode: Mode::Peer, connect: vec![endpoint.clone()], ..TransportConfig::default() };
+    let tc = TransportConfig {
+        mode: if a.secure.is_some() { Mode::Client } else { Mode::Peer },
+        connect: vec![endpoint.clone()],
+        secure: a.secure.as_ref().map(|d| Secure { dir: SecureDir::new(d), principal: Principal::Monitor }),
+        ..TransportConfig::default()
+    };
     let session = transport::open(&tc).await?;
     let keys = mag_protocol::keys::RunKeys::new(&run_id).map_err(|e| anyhow::anyhow!("run id: {e}"))?;
     let metrics =
@@ -269,6 +309,15 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
                 "mag train: interrupted; stopping every process (the learner writes a final checkpoint)"
             );
             break;
+        }
+        if let Some(r) = &mut router
+            && let Some(st) = r.ended()
+        {
+            // Every process waits for it (clients retry their router): start it again.
+            r.restarts += 1;
+            anyhow::ensure!(r.restarts <= 5, "the router failed {} times; see {}", r.restarts, r.log.display());
+            bar.suspend(|| eprintln!("mag train: the router ended ({st}); restarting it"));
+            r.start()?;
         }
         if let Some(st) = learner.ended() {
             let finished =
@@ -343,6 +392,9 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     }
     learner.stop(grace);
     transport::close(session, transport::CLOSE_TIMEOUT).await?;
+    if let Some(r) = &mut router {
+        r.stop(Duration::from_secs(5));
+    }
     let wall = started.elapsed().as_secs_f64();
 
     let training = run_dir::read_json::<TrainingSummary>(&run_dir.learner_summary())

@@ -82,6 +82,8 @@ pub enum Verdict {
     /// Of an actor incarnation whose lease expired.
     Expired,
     AfterStop,
+    /// Cannot be its actor's own (see [`Accounting::foreign`]): kept out of the books.
+    Foreign(String),
 }
 
 /// One stream as the books know it.
@@ -118,6 +120,14 @@ pub struct Accounting {
     pub duplicates: Counts,
     /// Messages on the trajectory key that did not decode, by reason.
     pub undecodable: BTreeMap<String, u64>,
+    /// Chunks that cannot be the actor's own they name, by reason: put on another actor's key
+    /// (`key`), or numbered further beyond their stream's last chunk than its credit window lets
+    /// an actor send and than its ledger says it published (`beyond_window`). Outside the
+    /// balance, like duplicates: booked under the actor they name they would unbalance an
+    /// honest actor's books, and taken as its stream's position one forged chunk would make
+    /// every later real chunk a duplicate.
+    #[serde(default)]
+    pub foreign: BTreeMap<String, Counts>,
     pub streams: usize,
     /// Streams whose actor sent its last ledger (it left cleanly).
     pub streams_ended: usize,
@@ -132,14 +142,28 @@ pub struct Accounting {
     expired_incarnations: HashSet<(u32, u64)>,
     #[serde(skip)]
     resumed: bool,
+    /// How many chunks beyond a stream's next one an actor may send: the credit window, and
+    /// [`SEQ_SLACK`] more.
+    #[serde(skip)]
+    reach: u64,
     #[serde(skip)]
     closed: bool,
 }
 
+/// Chunks beyond its credit window an honest actor may still send: one each time it waited 3 s
+/// for credit in vain, which the learner sees unless every such chunk is lost in transit.
+pub const SEQ_SLACK: u64 = 16;
+
 impl Accounting {
-    /// Books of a learner that resumed from a checkpoint (`resumed`) or started fresh.
-    pub fn new(resumed: bool) -> Self {
-        Self { resumed, ..Self::default() }
+    /// Books of a learner that resumed from a checkpoint (`resumed`) or started fresh, granting
+    /// `credit_window` chunks per stream beyond the last one consumed.
+    pub fn new(resumed: bool, credit_window: u64) -> Self {
+        Self { resumed, reach: credit_window + SEQ_SLACK, ..Self::default() }
+    }
+
+    /// Books a chunk that cannot be the actor's own it names, by reason.
+    pub fn foreign(&mut self, reason: &str, c: Counts) {
+        self.foreign.entry(reason.to_owned()).or_default().add(c);
     }
 
     /// Adds to `published` (and to the actor's share of it) what the books learnt was sent.
@@ -165,7 +189,14 @@ impl Accounting {
     ) -> Verdict {
         let counts = Counts::of(c);
         let at = Counts { chunks: c.seq, steps: c.first_step, episodes: c.first_episode };
+        let reach = self.reach;
         let stream = self.positions.entry((c.actor, c.incarnation, c.env)).or_default();
+        let beyond = stream.next.is_some_and(|next| c.seq >= next.chunks + reach)
+            && stream.tally.is_none_or(|t| c.seq >= t.chunks);
+        if beyond {
+            self.foreign("beyond_window", counts);
+            return Verdict::Foreign("beyond_window".into());
+        }
         let missed = match stream.next {
             Some(next) if c.seq < next.chunks => {
                 self.duplicates.add(counts);
@@ -351,7 +382,7 @@ mod tests {
 
     #[test]
     fn gaps_stale_invalid_and_duplicates_are_booked_and_the_books_balance() {
-        let mut a = Accounting::new(false);
+        let mut a = Accounting::new(false, 4);
         assert_eq!(a.admit(&chunk(0, 0, 0, None), None, false, false), Verdict::Consume);
         assert_eq!(a.admit(&chunk(1, 4, 0, Some(2)), None, true, false), Verdict::Stale);
         // Chunks 2 and 3 (8 steps, one episode) never arrive.
@@ -370,7 +401,7 @@ mod tests {
 
     #[test]
     fn losses_at_a_streams_head_and_tail_are_booked_from_the_actors_ledger() {
-        let mut a = Accounting::new(false);
+        let mut a = Accounting::new(false, 4);
         // Chunk 0 (4 steps) is lost; 1 and 2 arrive; the actor's last ledger says 5 chunks,
         // 20 steps, 1 episode: chunks 3 and 4 were lost at the tail.
         a.admit(&chunk(1, 4, 0, None), None, false, false);
@@ -393,7 +424,7 @@ mod tests {
 
     #[test]
     fn a_stream_the_actor_says_it_did_not_publish_unbalances_the_books() {
-        let mut a = Accounting::new(false);
+        let mut a = Accounting::new(false, 4);
         a.admit(&chunk(0, 0, 0, None), None, false, false);
         a.admit(&chunk(1, 4, 0, None), None, false, false);
         // The actor says one chunk of 4 steps: the books hold one more than it published.
@@ -402,7 +433,7 @@ mod tests {
         assert_eq!(a.disagreeing_streams, 1);
         assert!(!a.balanced());
         // Equal chunk counts with other step counts disagree too.
-        let mut b = Accounting::new(false);
+        let mut b = Accounting::new(false, 4);
         b.admit(&chunk(0, 0, 0, None), None, false, false);
         b.ledger(&ledger(0, 1, 5, 0, true));
         b.close();
@@ -411,7 +442,7 @@ mod tests {
 
     #[test]
     fn a_resumed_learner_books_a_streams_earlier_chunks_as_its_predecessors() {
-        let mut a = Accounting::new(true);
+        let mut a = Accounting::new(true, 4);
         a.admit(&chunk(3, 12, 1, None), None, false, false);
         a.ledger(&ledger(0, 4, 16, 1, true));
         a.close();
@@ -422,7 +453,7 @@ mod tests {
 
     #[test]
     fn an_expired_incarnation_is_booked_apart_and_not_waited_for() {
-        let mut a = Accounting::new(false);
+        let mut a = Accounting::new(false, 4);
         a.admit(&chunk(0, 0, 0, None), None, false, false);
         assert!(a.expire(1, 7) && !a.expire(1, 7));
         assert_eq!(a.admit(&chunk(1, 4, 0, Some(1)), None, false, false), Verdict::Expired);
@@ -431,6 +462,27 @@ mod tests {
         a.close();
         assert_eq!(a.expired, Counts { chunks: 1, steps: 4, episodes: 1 });
         assert_eq!(a.leases_expired, 1);
+        assert!(a.balanced(), "{a:?}");
+    }
+
+    #[test]
+    fn a_chunk_far_beyond_its_streams_credit_window_does_not_poison_the_stream() {
+        let mut a = Accounting::new(false, 4);
+        a.admit(&chunk(0, 0, 0, None), None, false, false);
+        // A forged chunk numbered a million: were it the stream's position, every later real
+        // chunk would be booked as a duplicate and get no credit.
+        let forged = chunk(1_000_000, 4_000_000, 0, None);
+        assert_eq!(a.admit(&forged, None, false, false), Verdict::Foreign("beyond_window".into()));
+        assert_eq!(a.admit(&chunk(1, 4, 0, None), None, false, false), Verdict::Consume);
+        // Within the window and its slack a gap is a loss, as before.
+        assert_eq!(a.admit(&chunk(2 + 4 + SEQ_SLACK - 1, 84, 0, None), None, false, false), Verdict::Consume);
+        // Beyond it, a chunk the actor's own ledger says it published is its own.
+        a.ledger(&ledger(0, 151, 604, 0, false));
+        assert_eq!(a.admit(&chunk(150, 600, 0, None), None, false, false), Verdict::Consume);
+        a.ledger(&ledger(0, 151, 604, 0, true));
+        a.close();
+        assert_eq!(a.foreign["beyond_window"], Counts { chunks: 1, steps: 4, episodes: 0 });
+        assert_eq!(a.duplicates, Counts::default());
         assert!(a.balanced(), "{a:?}");
     }
 }

@@ -151,7 +151,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
 
     let ckdir = s.run_dir.checkpoints(s.trainer.method.kind());
     let resumed = ckdir.resume("learner")?;
-    let mut books = Accounting::new(resumed.is_some());
+    let mut books = Accounting::new(resumed.is_some(), s.credit_window);
     let (od, ad) = s.dims;
     let trainer = Trainer::new(s.trainer.clone(), od, ad, s.expert.as_ref(), resumed.as_ref())?;
     let first = PolicyUpdate { run: keys.run().to_owned(), snapshot: trainer.snapshot()? };
@@ -259,6 +259,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
     let mut leases = Leases::new(s.lease);
     let mut last_metrics = Instant::now();
     let mut say_stopping = false;
+    let mut foreign_warned = HashSet::new();
     loop {
         let wake = tokio::select! {
             r = traj.recv() => Wake::Chunk(r?),
@@ -300,6 +301,11 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
         } else if let Wake::Chunk(r) = wake {
             match r.message {
                 Err(e) => books.undecodable(e.reason()),
+                // Put on another actor's key: its actor id is not its sender's.
+                Ok(c) if r.key != keys.trajectory(c.actor) => {
+                    warn_foreign(&mut foreign_warned, &r.key, &c, "key");
+                    books.foreign("key", Counts::of(&c));
+                }
                 Ok(c) => {
                     let problem = if c.run != keys.run() {
                         Some("run".to_owned())
@@ -310,10 +316,12 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
                     };
                     let current = policy_rx.borrow().snapshot.version;
                     let stale = c.policy_version + s.max_policy_lag < current;
-                    if problem.is_none() {
+                    let verdict = books.admit(&c, problem.as_deref(), stale, stopped);
+                    if let Verdict::Foreign(reason) = &verdict {
+                        warn_foreign(&mut foreign_warned, &r.key, &c, reason);
+                    } else if problem.is_none() {
                         leases.heard(c.actor, c.incarnation, &books);
                     }
-                    let verdict = books.admit(&c, problem.as_deref(), stale, stopped);
                     if verdict == Verdict::Expired && leases.remind(c.actor, c.incarnation) {
                         let notice = Control::LeaseExpired { actor: c.actor, incarnation: c.incarnation };
                         control.put(&notice).await?;
@@ -451,6 +459,21 @@ impl Leases {
             *last = now;
         }
         due
+    }
+}
+
+/// Says once per key and reason that chunks which cannot be their actor's own arrive there (the
+/// books count every one).
+fn warn_foreign(warned: &mut HashSet<(String, String)>, key: &str, c: &TrajectoryChunk, reason: &str) {
+    if warned.insert((key.to_owned(), reason.to_owned())) {
+        tracing::warn!(
+            "a chunk on {key} naming actor {} ({:016x}) stream {} seq {} is not its own ({reason}); \
+             dropped, and counted under accounting.foreign",
+            c.actor,
+            c.incarnation,
+            c.env,
+            c.seq
+        );
     }
 }
 

@@ -23,6 +23,8 @@ pub struct RemoteRewarder {
     obs_dim: usize,
     act_dim: usize,
     request: u64,
+    /// Score replies refused so far (another request's, the wrong length, non-finite rewards).
+    refused: u64,
 }
 
 impl RemoteRewarder {
@@ -34,7 +36,22 @@ impl RemoteRewarder {
         (obs_dim, act_dim): (usize, usize),
     ) -> Self {
         let handle = tokio::runtime::Handle::current();
-        Self { session, keys, handle, stop, timeout, obs_dim, act_dim, request: 0 }
+        Self { session, keys, handle, stop, timeout, obs_dim, act_dim, request: 0, refused: 0 }
+    }
+}
+
+/// Whether a score reply answers request `request` of `n` steps with finite rewards: the
+/// trainer's advantages are computed from them, and one NaN would spoil a whole update.
+fn fits(r: &ScoreReply, request: u64, n: usize) -> Result<(), String> {
+    if r.request_id != request {
+        return Err(format!("it answers request {}, not {request}", r.request_id));
+    }
+    if r.rewards.len() != n {
+        return Err(format!("{} rewards for {n} steps", r.rewards.len()));
+    }
+    match r.rewards.iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(format!("reward {i} is {}", r.rewards[i])),
+        None => Ok(()),
     }
 }
 
@@ -55,27 +72,26 @@ impl Rewarder for RemoteRewarder {
             if *self.stop.borrow() {
                 return Ok(None);
             }
-            let reply = self.handle.block_on(transport::query::<ScoreRequest, ScoreReply>(
+            let request = self.request;
+            let got = self.handle.block_on(transport::query_fitting::<ScoreRequest, ScoreReply>(
                 &self.session,
                 &self.keys.score(),
                 Some(&req),
                 self.timeout,
                 DEFAULT_LIMIT,
+                |r| fits(r, request, n),
             ))?;
-            match reply {
-                Some(Ok(r)) if r.request_id == self.request && r.rewards.len() == n => {
-                    return Ok(Some(r.rewards.0));
-                }
-                Some(Ok(r)) => tracing::warn!(
-                    "discriminator reply {} of {} rewards does not fit; asking again",
-                    r.request_id,
-                    r.rewards.len()
-                ),
-                Some(Err(e)) => tracing::warn!("undecodable discriminator reply: {e}"),
+            for why in &got.refused {
+                self.refused += 1;
+                tracing::warn!("discriminator reply refused ({} so far): {why}", self.refused);
+            }
+            match got.reply {
+                Some(r) => return Ok(Some(r.rewards.0)),
                 // With no discriminator at all the query returns at once: ask again a little
-                // later, and say so once per timeout, not once per try.
+                // later, and say so once per timeout, not once per try (refused replies were
+                // said above).
                 None => {
-                    if warned.is_none_or(|t| t.elapsed() >= self.timeout) {
+                    if got.refused.is_empty() && warned.is_none_or(|t| t.elapsed() >= self.timeout) {
                         tracing::warn!(
                             "no discriminator answered on {} within {:?}; waiting for it (training pauses)",
                             self.keys.score(),
@@ -87,5 +103,23 @@ impl Rewarder for RemoteRewarder {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn reply(request_id: u64, rewards: Vec<f32>) -> ScoreReply {
+        ScoreReply { request_id, discriminator_version: 1, rewards: Floats(rewards) }
+    }
+
+    #[test]
+    fn score_replies_of_another_request_length_or_with_non_finite_rewards_are_refused() {
+        assert_eq!(fits(&reply(3, vec![0.1, 0.2]), 3, 2), Ok(()));
+        assert!(fits(&reply(2, vec![0.1, 0.2]), 3, 2).unwrap_err().contains("request 2"));
+        assert!(fits(&reply(3, vec![0.1]), 3, 2).unwrap_err().contains("1 rewards for 2"));
+        assert!(fits(&reply(3, vec![0.1, f32::NAN]), 3, 2).unwrap_err().contains("reward 1 is NaN"));
+        assert!(fits(&reply(3, vec![f32::INFINITY, 0.0]), 3, 2).unwrap_err().contains("reward 0 is inf"));
     }
 }
