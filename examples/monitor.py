@@ -9,6 +9,7 @@ run ends (the learner said "stopping" in its metrics on learner/0, then its toke
 --duration.
 
     python3 examples/monitor.py --run r1 --connect tcp/10.0.0.1:7447
+    python3 examples/monitor.py --run r1 --config certs/monitor.json5 --mode client --connect quic/10.0.0.1:7447
 
 The last line it prints names every metrics key and member it saw, for scripts and tests:
     seen metrics: actor/0 discriminator/0 learner/0 learner/1; members: actor=2 discriminator=1 learner=1
@@ -100,9 +101,14 @@ def main():
     p.add_argument("--mode", default="peer", choices=["peer", "client"], help="Zenoh mode")
     p.add_argument("--every", type=float, default=2.0, help="seconds between tables")
     p.add_argument("--duration", type=float, default=0.0, help="leave after this many seconds (0: when the run ends)")
+    p.add_argument(
+        "--config",
+        help="a Zenoh config file applied first: for a secure run, `mag certs`' monitor.json5 "
+        "(QUIC with the monitor's certificate and password; then --mode client --connect quic/HOST:PORT)",
+    )
     args = p.parse_args()
 
-    conf = zenoh.Config()
+    conf = zenoh.Config.from_file(args.config) if args.config else zenoh.Config()
     conf.insert_json5("mode", json.dumps(args.mode))
     conf.insert_json5("connect/endpoints", json.dumps([args.connect]))
     # The run's processes are found through the endpoint, not by multicast on the LAN.

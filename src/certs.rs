@@ -11,7 +11,8 @@ use clap::Args;
 use mag_protocol::secure::{Principal, SecureDir};
 use rand::Rng;
 use rcgen::{
-    BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair, KeyUsagePurpose,
+    BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair,
+    KeyUsagePurpose,
 };
 
 #[derive(Args, Debug)]
@@ -54,7 +55,9 @@ pub fn run(a: CertsArgs) -> anyhow::Result<()> {
     }
     // The config files name the folder's files by their absolute paths (they are read from
     // anywhere), written once they are all there; a client's holds its password.
-    let abs = SecureDir::new(std::fs::canonicalize(&a.out).with_context(|| format!("resolving {}", a.out.display()))?);
+    let abs = SecureDir::new(
+        std::fs::canonicalize(&a.out).with_context(|| format!("resolving {}", a.out.display()))?,
+    );
     for p in Principal::ALL {
         let doc = abs.config_document(p)?;
         let text = format!("{}\n", serde_json::to_string_pretty(&doc)?);
@@ -86,7 +89,8 @@ fn material(dir: &SecureDir, hosts: &[String]) -> anyhow::Result<Vec<File>> {
     let mut ca = CertificateParams::new(Vec::<String>::new())?;
     ca.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
     ca.distinguished_name.push(DnType::CommonName, "mag run authority");
-    ca.key_usages = vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign, KeyUsagePurpose::DigitalSignature];
+    ca.key_usages =
+        vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign, KeyUsagePurpose::DigitalSignature];
     let ca_key = KeyPair::generate()?;
     let ca_cert = ca.self_signed(&ca_key)?;
     let mut files = vec![
@@ -97,11 +101,13 @@ fn material(dir: &SecureDir, hosts: &[String]) -> anyhow::Result<Vec<File>> {
     let mut dictionary = String::new();
     for p in Principal::ALL {
         let names = if p == Principal::Router { router_names(hosts) } else { vec![p.name().to_owned()] };
-        let mut params = CertificateParams::new(names.clone())
-            .with_context(|| format!("--hosts: a name or address of {names:?} is not valid in a certificate"))?;
+        let mut params = CertificateParams::new(names.clone()).with_context(|| {
+            format!("--hosts: a name or address of {names:?} is not valid in a certificate")
+        })?;
         // The common name is what the router's access rules know the principal by.
         params.distinguished_name.push(DnType::CommonName, p.name());
-        params.extended_key_usages = vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
+        params.extended_key_usages =
+            vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
         params.key_usages = vec![KeyUsagePurpose::DigitalSignature, KeyUsagePurpose::KeyEncipherment];
         let key = KeyPair::generate()?;
         let cert = params.signed_by(&key, &issuer)?;

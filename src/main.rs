@@ -74,9 +74,9 @@ fn main() -> std::process::ExitCode {
     // mag's own INFO lines; zenoh's from WARN up (its INFO lines are for zenoh's developers).
     // RUST_LOG replaces this.
     // Denials of a secure router's access rules are said at WARN too (see runtime::denials).
+    use tracing_subscriber::Layer;
     use tracing_subscriber::layer::SubscriberExt;
     use tracing_subscriber::util::SubscriberInitExt;
-    use tracing_subscriber::Layer;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
     tracing_subscriber::registry()

@@ -720,6 +720,19 @@ impl Hosts {
         self.children.len() as u32 - 1
     }
 
+    /// Runs a command inside host `h`'s namespace to its end; its output.
+    fn output(&self, h: usize, cmd: &mut Command) -> std::process::Output {
+        let mut inner = Command::new("ip");
+        inner.args(["netns", "exec", &self.names[h]]).arg(cmd.get_program()).args(cmd.get_args());
+        for (k, v) in cmd.get_envs() {
+            match v {
+                Some(v) => inner.env(k, v),
+                None => inner.env_remove(k),
+            };
+        }
+        inner.output().unwrap()
+    }
+
     /// Runs a command inside host `h`'s namespace (iptables, tc); panics naming it if it fails.
     fn exec(&self, h: usize, cmd: &[&str]) {
         let ok = Command::new("ip")
@@ -817,6 +830,18 @@ fn run_on_three_hosts(
     extra: &[&str],
     fault: impl FnOnce(&mut Hosts, &Path) -> End,
 ) -> Option<HostRun> {
+    run_on_three_hosts_with(name, steps, extra, None, fault)
+}
+
+/// [`run_on_three_hosts`], secure with the `mag certs` folder `secure` if given: the router
+/// enforces its access rules and every process joins it over QUIC with its role's certificate.
+fn run_on_three_hosts_with(
+    name: &str,
+    steps: u64,
+    extra: &[&str],
+    secure: Option<&Path>,
+    fault: impl FnOnce(&mut Hosts, &Path) -> End,
+) -> Option<HostRun> {
     let Some(mut hosts) = Hosts::new() else {
         eprintln!("skipped: network namespaces need root and iproute2");
         return None;
@@ -825,9 +850,13 @@ fn run_on_three_hosts(
     let cfg = cfg.to_str().unwrap();
     let o = out.to_str().unwrap();
     let log = |name: &str| dir.join(format!("{name}.log"));
-    let run = [&["--run", name, "--config", cfg][..], extra].concat();
-    hosts.start(0, &ROUTER, &log("router"));
-    let router = "tcp/10.231.1.1:7447";
+    let secure_flags: Vec<&str> = secure.map_or(Vec::new(), |d| vec!["--secure", d.to_str().unwrap()]);
+    let run = [&["--run", name, "--config", cfg][..], extra, &secure_flags].concat();
+    let scheme = if secure.is_some() { "quic" } else { "tcp" };
+    let listen = format!("{scheme}/0.0.0.0:7447");
+    hosts.start(0, &[&["router", "--listen", &listen][..], &secure_flags].concat(), &log("router"));
+    let router = format!("{scheme}/10.231.1.1:7447");
+    let router = router.as_str();
     let learner =
         hosts.start(0, &[&["learner", "--out", o, "--connect", router][..], &run].concat(), &log("learner"));
     let disc = hosts.start(
@@ -836,7 +865,8 @@ fn run_on_three_hosts(
         &log("disc"),
     );
     let mut actors = Vec::new();
-    for (h, endpoint) in [(1, router), (2, "tcp/10.231.2.1:7447")] {
+    let towards_c = format!("{scheme}/10.231.2.1:7447");
+    for (h, endpoint) in [(1, router), (2, towards_c.as_str())] {
         let report = dir.join(format!("actor-{h}.json"));
         let id = (h - 1).to_string();
         let args =
@@ -908,6 +938,101 @@ fn a_router_killed_and_restarted_mid_run_stops_no_process_and_the_books_balance(
             let log = std::fs::read_to_string(r.dir.join("learner.log")).unwrap();
             assert!(log.matches("joined: actor 1").count() >= 2, "actor 1 did not come back:\n{log}");
         }
+    }
+}
+
+/// README's three hosts, secure (`mag certs`, `--secure`): the run finishes with its books
+/// matching while, from host C, a hostile client tries plain TCP, QUIC without a certificate,
+/// one of another authority and a wrong password (each refused by the router), then with the
+/// actor's own certificate and password puts a stop on the control key and a policy update of
+/// version 10 000 on the policy key (denied by the access rules: no actor takes the policy, the
+/// run is not stopped, the router's log names the denials); and a Python client with the
+/// monitor's certificate reads the run's metrics and cannot put a stop either.
+#[test]
+fn a_secure_run_across_three_hosts_refuses_strangers_and_denies_a_role_what_it_may_not_do() {
+    use mag_protocol::floats::Floats;
+    use mag_protocol::message::{Control, PolicyUpdate};
+    use mag_protocol::snapshot::{Activation, Head, PolicySnapshot};
+
+    let certs = scratch("secure-certs");
+    let make = |dir: &Path, hosts: &[&str]| {
+        let o = Command::new(env!("CARGO_BIN_EXE_mag"))
+            .arg("certs")
+            .arg("--out")
+            .arg(dir)
+            .arg("--hosts")
+            .args(hosts)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let (ours, foreign) = (certs.join("run"), certs.join("foreign"));
+    make(&ours, &["10.231.1.1", "10.231.2.1"]);
+    make(&foreign, &["10.231.1.1", "10.231.2.1"]);
+    let stop = certs.join("stop.bin");
+    std::fs::write(&stop, mag_protocol::codec::encode(&Control::Stop { reason: "forged".into() }).unwrap())
+        .unwrap();
+    let mut snapshot = PolicySnapshot {
+        version: 10_000,
+        obs_dim: 23,
+        act_dim: 2,
+        hidden: vec![8],
+        activation: Activation::Tanh,
+        head: Head::Gaussian,
+        obs_mean: Floats(vec![0.0; 23]),
+        obs_std: Floats(vec![1.0; 23]),
+        obs_clip: 5.0,
+        weights: Floats(vec![]),
+        log_std: Floats(vec![0.0; 2]),
+    };
+    snapshot.weights = Floats(vec![0.0; snapshot.parameter_count()]);
+    let policy = certs.join("policy.bin");
+    let update = PolicyUpdate { run: "secure".into(), snapshot };
+    std::fs::write(&policy, mag_protocol::codec::encode(&update).unwrap()).unwrap();
+
+    let mut tried = String::new();
+    let r = run_on_three_hosts_with("secure", 40_000, &[], Some(&ours), |hosts, _| {
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/intrude.py");
+        let mut cmd = python();
+        cmd.arg(script).arg("--certs").arg(&ours).arg("--foreign").arg(&foreign);
+        cmd.args(["--router", "10.231.2.1:7447", "--run", "secure", "--stop"])
+            .arg(&stop)
+            .arg("--policy")
+            .arg(&policy);
+        let o = hosts.output(2, &mut cmd);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        tried = String::from_utf8_lossy(&o.stdout).into_owned();
+        End::AtSteps
+    });
+    let Some(r) = r else { return };
+    let attempts: Vec<serde_json::Value> = tried.lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let attempt = |name: &str| {
+        attempts.iter().find(|a| a["attempt"] == name).unwrap_or_else(|| panic!("{name}: {tried}"))
+    };
+    for name in ["plain_tcp", "no_certificate", "foreign_authority", "wrong_password"] {
+        assert_eq!(attempt(name)["opened"], serde_json::json!(false), "{name} opened a session: {tried}");
+    }
+    let actor = attempt("actor_puts")["zid"].as_str().unwrap().to_owned();
+    let monitor = attempt("monitor");
+    assert!(monitor["metrics"].as_u64().unwrap() >= 3, "the monitor read no metrics: {tried}");
+    let monitor = monitor["zid"].as_str().unwrap().to_owned();
+    let router_log = std::fs::read_to_string(r.dir.join("router.log")).unwrap();
+    let denied: Vec<&str> = router_log.lines().filter(|l| l.contains("access denied: ")).collect();
+    let denial = |zid: &str, what: &str| denied.iter().any(|l| l.contains(zid) && l.contains(what));
+    assert!(denial(&actor, "Put (ingress) on mag/secure/control"), "{router_log}");
+    assert!(denial(&actor, "Put (ingress) on mag/secure/policy"), "{router_log}");
+    assert!(denial(&monitor, "Put (ingress) on mag/secure/control"), "{router_log}");
+    // The run's own processes were denied nothing: the rules give each role what it needs.
+    let strangers: Vec<&&str> =
+        denied.iter().filter(|l| !l.contains(&actor) && !l.contains(&monitor)).collect();
+    assert!(strangers.is_empty(), "{strangers:#?}");
+    // Not stopped (it reached its steps), and no actor acted with the forged policy: the
+    // learner's version, which follows the newest one its chunks carry, stayed its own.
+    let s = json(&r.dir.join("run/learner-summary.json"));
+    assert!(s["policy_version"].as_u64().unwrap() < 1000, "{s:#}");
+    for h in [1, 2] {
+        let report = json(&r.dir.join(format!("actor-{h}.json")));
+        assert_eq!(report["policies_refused"], serde_json::json!(0), "{report:#}");
     }
 }
 

@@ -184,7 +184,8 @@ async fn a_broadcast_policy_of_another_observation_size_is_refused_and_counted_w
     let dir = std::env::temp_dir().join(format!("mag-actor-shape-{}", std::process::id()));
     let report = dir.join("actor-0.json");
     let (stop, stop_rx) = tokio::sync::watch::channel(false);
-    let actor = tokio::spawn(service::run(settings("scene1", endpoint, &keys, Some(report.clone())), stop_rx));
+    let actor =
+        tokio::spawn(service::run(settings("scene1", endpoint, &keys, Some(report.clone())), stop_rx));
     let mut versions = Vec::new();
     tokio::time::timeout(Duration::from_secs(30), async {
         loop {
@@ -192,7 +193,10 @@ async fn a_broadcast_policy_of_another_observation_size_is_refused_and_counted_w
             versions.push(c.policy_version);
             match versions.len() {
                 4 => {
-                    policies.put(&PolicyUpdate { run: "shape".into(), snapshot: other.clone() }).await.unwrap();
+                    policies
+                        .put(&PolicyUpdate { run: "shape".into(), snapshot: other.clone() })
+                        .await
+                        .unwrap();
                 }
                 20 => {
                     policies.put(&PolicyUpdate { run: "shape".into(), snapshot: snapshot(6) }).await.unwrap();

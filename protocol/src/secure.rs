@@ -43,8 +43,13 @@ pub enum Principal {
 }
 
 impl Principal {
-    pub const ALL: [Principal; 5] =
-        [Principal::Router, Principal::Learner, Principal::Discriminator, Principal::Actor, Principal::Monitor];
+    pub const ALL: [Principal; 5] = [
+        Principal::Router,
+        Principal::Learner,
+        Principal::Discriminator,
+        Principal::Actor,
+        Principal::Monitor,
+    ];
 
     /// Its name: certificate common name, Zenoh user name, file stem, ACL subject.
     pub fn name(self) -> &'static str {
@@ -194,6 +199,10 @@ impl SecureDir {
 pub struct Grants {
     /// Keys it publishes on (it is told who subscribes there).
     pub puts: &'static [&'static str],
+    /// Wider subscriptions that take what it puts, which it must be told of too: zenoh matches a
+    /// rule's key by inclusion, and a publisher that does not hear of a subscriber sends it
+    /// nothing (a monitor's `metrics/**` is not within `metrics/actor/*`).
+    pub heard: &'static [&'static str],
     /// Keys it subscribes to (it receives what is put there).
     pub subscribes: &'static [&'static str],
     /// Queryables it asks (it receives their replies).
@@ -212,6 +221,7 @@ impl Grants {
         match p {
             Principal::Actor => Grants {
                 puts: &["traj/*", "ledger/*", "metrics/actor/*"],
+                heard: &["metrics/**"],
                 subscribes: &["policy", "credit/*", "control"],
                 queries: &["hello", "policy/latest"],
                 tokens: &["member/actor/**"],
@@ -221,6 +231,7 @@ impl Grants {
             },
             Principal::Learner => Grants {
                 puts: &["policy", "credit/*", "control", "metrics/learner/*"],
+                heard: &["metrics/**"],
                 subscribes: &["traj/*", "ledger/*"],
                 queries: &["disc/score"],
                 answers: &["hello", "policy/latest"],
@@ -229,6 +240,7 @@ impl Grants {
             },
             Principal::Discriminator => Grants {
                 puts: &["metrics/discriminator/*"],
+                heard: &["metrics/**"],
                 subscribes: &["control"],
                 answers: &["disc/score"],
                 tokens: &["member/discriminator/**"],
@@ -271,7 +283,7 @@ pub fn access_control(run: &str) -> Value {
             ids.push(id);
         };
         rule("puts", g.puts, "ingress", &["put"]);
-        rule("puts", g.puts, "egress", &["declare_subscriber"]);
+        rule("puts", &[g.puts, g.heard].concat(), "egress", &["declare_subscriber"]);
         rule("subscribes", g.subscribes, "ingress", &["declare_subscriber"]);
         rule("subscribes", g.subscribes, "egress", &["put"]);
         rule("queries", g.queries, "ingress", &["query"]);
@@ -315,7 +327,9 @@ mod tests {
             let m = r["messages"].as_array().unwrap().iter().any(|x| x == message);
             let f = r["flows"].as_array().unwrap().iter().any(|x| x == flow);
             if of_p && m && f {
-                keys.extend(r["key_exprs"].as_array().unwrap().iter().map(|k| k.as_str().unwrap().to_owned()));
+                keys.extend(
+                    r["key_exprs"].as_array().unwrap().iter().map(|k| k.as_str().unwrap().to_owned()),
+                );
             }
         }
         keys
@@ -332,15 +346,21 @@ mod tests {
         let learner = allowed(&acl, Principal::Learner, "put", "ingress");
         assert!(learner.contains(&"mag/r/policy".into()) && learner.contains(&"mag/r/control".into()));
         for message in ["put", "delete", "query", "reply", "declare_queryable", "liveliness_token"] {
-            assert_eq!(allowed(&acl, Principal::Monitor, message, "ingress"), Vec::<String>::new(), "{message}");
+            assert_eq!(
+                allowed(&acl, Principal::Monitor, message, "ingress"),
+                Vec::<String>::new(),
+                "{message}"
+            );
         }
         assert_eq!(allowed(&acl, Principal::Monitor, "declare_subscriber", "ingress"), ["mag/r/metrics/**"]);
-        assert_eq!(allowed(&acl, Principal::Actor, "put", "ingress"), [
-            "mag/r/traj/*",
-            "mag/r/ledger/*",
-            "mag/r/metrics/actor/*"
-        ]);
-        assert_eq!(allowed(&acl, Principal::Discriminator, "declare_queryable", "ingress"), ["mag/r/disc/score"]);
+        assert_eq!(
+            allowed(&acl, Principal::Actor, "put", "ingress"),
+            ["mag/r/traj/*", "mag/r/ledger/*", "mag/r/metrics/actor/*"]
+        );
+        assert_eq!(
+            allowed(&acl, Principal::Discriminator, "declare_queryable", "ingress"),
+            ["mag/r/disc/score"]
+        );
         assert_eq!(allowed(&acl, Principal::Router, "put", "ingress"), Vec::<String>::new());
     }
 

@@ -167,10 +167,14 @@ fn check_secure(cfg: &TransportConfig, sec: &Secure) -> Result<(), TransportErro
     }
     let prefix = format!("{}/", crate::secure::PROTOCOL);
     if let Some(e) = cfg.listen.iter().chain(&cfg.connect).find(|e| !e.starts_with(&prefix)) {
-        return Err(TransportError::NotSecure(format!("endpoint '{e}' is not secure: use {prefix}HOST:PORT")));
+        return Err(TransportError::NotSecure(format!(
+            "endpoint '{e}' is not secure: use {prefix}HOST:PORT"
+        )));
     }
     if !router && cfg.connect.is_empty() {
-        return Err(TransportError::NotSecure(format!("no router to connect to: give --connect {prefix}HOST:PORT")));
+        return Err(TransportError::NotSecure(format!(
+            "no router to connect to: give --connect {prefix}HOST:PORT"
+        )));
     }
     Ok(())
 }

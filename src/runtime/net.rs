@@ -39,7 +39,9 @@ impl NetArgs {
         let mode = match (self.mode.as_deref(), &self.secure) {
             (None, Some(_)) | (Some("client"), _) => Mode::Client,
             (None, None) | (Some("peer"), _) => Mode::Peer,
-            (Some(other), _) => anyhow::bail!("--mode '{other}': use peer or client (`mag router` runs a router)"),
+            (Some(other), _) => {
+                anyhow::bail!("--mode '{other}': use peer or client (`mag router` runs a router)")
+            }
         };
         Ok(TransportConfig {
             mode,

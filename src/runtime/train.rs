@@ -15,8 +15,8 @@ use mag_actor::scene::Scene;
 use mag_learner::service::accounting::BooksReport;
 use mag_learner::trainer::TrainingSummary;
 use mag_protocol::run_dir::{self, RunDir};
-use mag_protocol::snapshot::PolicySnapshot;
 use mag_protocol::secure::{Principal, SecureDir};
+use mag_protocol::snapshot::PolicySnapshot;
 use mag_protocol::transport::{self, JsonSubscriber, Mode, Secure, TransportConfig};
 use nix::sys::prctl;
 use nix::sys::signal::{self, Signal};
@@ -236,7 +236,8 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         })
         .collect();
     let mut router = a.secure.as_ref().map(|dir| {
-        let args = vec![s("router"), s("--listen"), endpoint.clone(), s("--secure"), dir.display().to_string()];
+        let args =
+            vec![s("router"), s("--listen"), endpoint.clone(), s("--secure"), dir.display().to_string()];
         Proc::new("router", args, &run_dir)
     });
     let started = Instant::now();
@@ -315,7 +316,12 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         {
             // Every process waits for it (clients retry their router): start it again.
             r.restarts += 1;
-            anyhow::ensure!(r.restarts <= 5, "the router failed {} times; see {}", r.restarts, r.log.display());
+            anyhow::ensure!(
+                r.restarts <= 5,
+                "the router failed {} times; see {}",
+                r.restarts,
+                r.log.display()
+            );
             bar.suspend(|| eprintln!("mag train: the router ended ({st}); restarting it"));
             r.start()?;
         }
