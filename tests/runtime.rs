@@ -481,7 +481,8 @@ fn python_and_mag_monitor_clients_see_every_process_and_leave_when_the_run_ends(
 }
 
 #[test]
-fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_of_another_scene_is_refused() {
+fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_or_discriminator_of_another_scene_is_refused()
+ {
     use mag_protocol::floats::Floats;
     use mag_protocol::message::TrajectoryChunk;
     use mag_protocol::transport::{self, Publisher, TransportConfig};
@@ -576,9 +577,24 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_of_another_
         .unwrap();
     let text = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && text.contains("config_hash differs"), "{text}");
+    // So does a discriminator of another scene, before it serves a score.
+    let o = Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args(["discriminator", "--run", run, "--config", other.to_str().unwrap(), "--connect", &endpoint])
+        .arg("--out")
+        .arg(dir.join("other-disc"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success()
+            && text.contains("the learner refused this discriminator: ")
+            && text.contains("config_hash differs"),
+        "{text}"
+    );
     finish(child, Duration::from_secs(240));
     let learner = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
     assert!(learner.contains("refused actor 9 ") && learner.contains("config_hash differs"), "{learner}");
+    assert!(learner.contains("refused discriminator 0 "), "{learner}");
     let s = summary(&out);
     assert_eq!(s["finished"], serde_json::json!(true));
     let a = &s["accounting"]["accounting"];

@@ -9,11 +9,12 @@
 use mag_learner::error::LearnerError;
 use mag_learner::trainer::{MetricsFileError, MetricsLog};
 use mag_protocol::checkpoint::CheckpointError;
-use mag_protocol::codec::DEFAULT_LIMIT;
+use mag_protocol::codec::{DEFAULT_LIMIT, PROTOCOL_VERSION};
 use mag_protocol::expert::ExpertSet;
 use mag_protocol::floats::Floats;
+use mag_protocol::handshake::{self, Refused};
 use mag_protocol::keys::{Role, RunKeys};
-use mag_protocol::message::{Control, ScoreReply, ScoreRequest};
+use mag_protocol::message::{Control, Hello, ScoreReply, ScoreRequest};
 use mag_protocol::run_dir::RunDir;
 use mag_protocol::transport::{self, JsonPublisher, Server, Subscriber, TransportConfig, TransportError};
 use tokio::sync::watch;
@@ -33,6 +34,8 @@ pub struct DiscriminatorSettings {
     pub keys: RunKeys,
     /// Training passes between checkpoints.
     pub checkpoint_every: u64,
+    /// Hash of the resolved scene config, checked in the handshake with the learner.
+    pub config_hash: u64,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -49,6 +52,8 @@ pub enum ServiceError {
     Io(#[from] std::io::Error),
     #[error("the training thread ended abnormally: {0}")]
     Thread(String),
+    #[error("the learner refused this discriminator: {0}")]
+    Refused(#[from] Refused),
 }
 
 pub async fn run(s: DiscriminatorSettings, mut shutdown: watch::Receiver<bool>) -> Result<(), ServiceError> {
@@ -71,6 +76,22 @@ pub async fn run(s: DiscriminatorSettings, mut shutdown: watch::Receiver<bool>) 
     )?;
     let session = transport::open(&s.transport).await?;
     let _token = transport::declare_token(&session, keys.member(Role::Discriminator, 0, incarnation)).await?;
+    // A discriminator of another build, scene or demonstration shape is told so, once, and
+    // exits with both values named, rather than scoring what it cannot read.
+    let hello = Hello {
+        protocol_version: PROTOCOL_VERSION,
+        run: keys.run().to_owned(),
+        role: Role::Discriminator,
+        id: 0,
+        incarnation,
+        obs_dim: od as u32,
+        act_dim: ad as u32,
+        config_hash: s.config_hash,
+    };
+    match handshake::greet(&session, &keys.hello(), &hello, &mut shutdown).await? {
+        None => return Ok(()),
+        Some(theirs) => drop(theirs?),
+    }
     let server = Server::declare(&session, keys.score(), 8).await?;
     let metrics = JsonPublisher::declare(&session, keys.metrics(Role::Discriminator, 0)).await?;
     let control = Subscriber::<Control>::declare(&session, keys.control(), 4, 4096).await?;

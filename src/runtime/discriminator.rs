@@ -49,6 +49,7 @@ pub async fn run(a: DiscriminatorArgs) -> anyhow::Result<()> {
         transport: a.net.transport(mag_protocol::secure::Principal::Discriminator)?,
         keys: a.net.keys()?,
         checkpoint_every: a.checkpoint_every,
+        config_hash: scene.config_hash(),
     };
     Ok(service::run(settings, net::shutdown_signal()).await?)
 }

@@ -193,7 +193,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
                         format!("{} {} ({:016x})", h.role, h.id, h.incarnation)
                     });
                     tracing::warn!("refused {who}: {e}");
-                    if let Some(h) = theirs {
+                    if let Some(h) = theirs.filter(|h| h.role == Role::Actor) {
                         refusing.lock().expect("refusals lock").insert((h.id, h.incarnation));
                     }
                 }
