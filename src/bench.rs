@@ -35,6 +35,19 @@ enum BenchWhat {
         #[arg(long, default_value = "runs/bench-runtime")]
         out: std::path::PathBuf,
     },
+    /// A secure run against a plain one: policy-update latency to 8 subscribers through a
+    /// router, and the shipped MAG config's training wall time, measured in the same run.
+    Secure {
+        /// Env steps per MAG run.
+        #[arg(long, default_value_t = 100_000)]
+        steps: u64,
+        /// Runs of each kind, interleaved; the medians are compared.
+        #[arg(long, default_value_t = 2)]
+        repeats: usize,
+        /// Scratch folder for the certificates and runs (replaced).
+        #[arg(long, default_value = "runs/bench-secure")]
+        out: std::path::PathBuf,
+    },
 }
 
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
@@ -42,6 +55,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         BenchWhat::Protocol { repeats } => crate::bench_protocol::run(repeats),
         BenchWhat::Learner { repeats } => crate::bench_learner::run(repeats),
         BenchWhat::Runtime { steps, out } => crate::bench_runtime::run(steps, &out),
+        BenchWhat::Secure { steps, repeats, out } => crate::bench_secure::run(steps, repeats, &out),
     }
 }
 

@@ -16,7 +16,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::bench::median;
 
-fn percentile(v: &mut [f64], p: f64) -> f64 {
+pub fn percentile(v: &mut [f64], p: f64) -> f64 {
     v.sort_by(f64::total_cmp);
     v[((v.len() - 1) as f64 * p).round() as usize]
 }
@@ -63,6 +63,52 @@ fn chunk(steps: usize, seq: u64) -> TrajectoryChunk {
         final_obs: Floats::default(),
         next_obs: floats(AUV_OBS_DIM),
     }
+}
+
+/// Policy updates published from `from`, each taken by a subscriber in every session of `to`:
+/// the encoded size, the number of updates, and every latency in milliseconds.
+pub async fn policy_latency(
+    from: &transport::Session,
+    to: &[transport::Session],
+    keys: &RunKeys,
+) -> anyhow::Result<(usize, usize, Vec<f64>)> {
+    let mut subs = Vec::new();
+    for s in to {
+        subs.push(Subscriber::<PolicyUpdate>::declare(s, keys.policy(), 16, DEFAULT_LIMIT).await?);
+    }
+    let policy_pub: Publisher<PolicyUpdate> = Publisher::declare(from, keys.policy()).await?;
+    tokio::time::sleep(Duration::from_millis(800)).await;
+    let sent: Arc<std::sync::Mutex<Vec<Instant>>> = Arc::default();
+    let updates = 200usize;
+    let mut latencies = Vec::with_capacity(updates * to.len());
+    let mut handles = Vec::new();
+    for sub in subs {
+        let sent = Arc::clone(&sent);
+        handles.push(tokio::spawn(async move {
+            let mut lat = Vec::new();
+            for _ in 0..updates {
+                let r = sub.recv().await?;
+                let now = Instant::now();
+                let v = r.message?.snapshot.version as usize;
+                let t = sent.lock().expect("not poisoned")[v];
+                lat.push((now - t).as_secs_f64() * 1e3);
+            }
+            anyhow::Ok(lat)
+        }));
+    }
+    let mut size = 0;
+    for v in 0..updates {
+        let update = PolicyUpdate { run: keys.run().into(), snapshot: policy_2x128(v as u64) };
+        let bytes = codec::encode(&update)?;
+        size = bytes.len();
+        sent.lock().expect("not poisoned").push(Instant::now());
+        policy_pub.put_bytes(bytes).await?;
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    for h in handles {
+        latencies.extend(h.await??);
+    }
+    Ok((size, updates, latencies))
 }
 
 pub fn run(repeats: usize) -> anyhow::Result<()> {
@@ -115,44 +161,10 @@ async fn loopback(repeats: usize) -> anyhow::Result<()> {
 
     // Latency: a policy update to 8 subscribers, each in its own session.
     let mut sessions = Vec::new();
-    let mut subs = Vec::new();
     for _ in 0..8 {
-        let s = transport::open(&connect()).await?;
-        subs.push(Subscriber::<PolicyUpdate>::declare(&s, keys.policy(), 16, DEFAULT_LIMIT).await?);
-        sessions.push(s);
+        sessions.push(transport::open(&connect()).await?);
     }
-    let policy_pub: Publisher<PolicyUpdate> = Publisher::declare(&a, keys.policy()).await?;
-    tokio::time::sleep(Duration::from_millis(800)).await;
-    let sent: Arc<std::sync::Mutex<Vec<Instant>>> = Arc::default();
-    let updates = 200usize;
-    let mut latencies = Vec::with_capacity(updates * 8);
-    let mut handles = Vec::new();
-    for sub in subs {
-        let sent = Arc::clone(&sent);
-        handles.push(tokio::spawn(async move {
-            let mut lat = Vec::new();
-            for _ in 0..updates {
-                let r = sub.recv().await?;
-                let now = Instant::now();
-                let v = r.message?.snapshot.version as usize;
-                let t = sent.lock().expect("not poisoned")[v];
-                lat.push((now - t).as_secs_f64() * 1e3);
-            }
-            anyhow::Ok(lat)
-        }));
-    }
-    let mut size = 0;
-    for v in 0..updates {
-        let update = PolicyUpdate { run: "bench".into(), snapshot: policy_2x128(v as u64) };
-        let bytes = codec::encode(&update)?;
-        size = bytes.len();
-        sent.lock().expect("not poisoned").push(Instant::now());
-        policy_pub.put_bytes(bytes).await?;
-        tokio::time::sleep(Duration::from_millis(10)).await;
-    }
-    for h in handles {
-        latencies.extend(h.await??);
-    }
+    let (size, updates, mut latencies) = policy_latency(&a, &sessions, &keys).await?;
     println!("bench protocol: Zenoh on loopback, {repeats} repeats");
     let mut t = crate::table::new(&["measure", "value", "unit"]);
     t.add_row(vec![

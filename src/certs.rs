@@ -38,31 +38,7 @@ struct File {
 }
 
 pub fn run(a: CertsArgs) -> anyhow::Result<()> {
-    let dir = SecureDir::new(&a.out);
-    let files = material(&dir, &a.hosts)?;
-    if !a.force
-        && let Some(f) = files.iter().find(|f| f.path.exists())
-    {
-        anyhow::bail!(
-            "{} exists: {} already holds a secure run's files (pass --force to replace them)",
-            f.path.display(),
-            a.out.display()
-        );
-    }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    for f in &files {
-        write(&f.path, &f.text, f.secret)?;
-    }
-    // The config files name the folder's files by their absolute paths (they are read from
-    // anywhere), written once they are all there; a client's holds its password.
-    let abs = SecureDir::new(
-        std::fs::canonicalize(&a.out).with_context(|| format!("resolving {}", a.out.display()))?,
-    );
-    for p in Principal::ALL {
-        let doc = abs.config_document(p)?;
-        let text = format!("{}\n", serde_json::to_string_pretty(&doc)?);
-        write(&dir.config(p), &text, p != Principal::Router)?;
-    }
+    let dir = make(&a.out, &a.hosts, a.force)?;
     println!(
         "wrote a secure run's authority, certificates and passwords for {} to {}; the router is named {}",
         Principal::ALL.map(|p| p.name()).join(", "),
@@ -71,6 +47,34 @@ pub fn run(a: CertsArgs) -> anyhow::Result<()> {
     );
     println!("keep {} off the run's hosts: it makes certificates", dir.ca_key().display());
     Ok(())
+}
+
+/// Writes a secure run's folder at `out` (see the module's doc); refuses to replace an earlier
+/// one's files unless `force`.
+pub fn make(out: &Path, hosts: &[String], force: bool) -> anyhow::Result<SecureDir> {
+    let dir = SecureDir::new(out);
+    let files = material(&dir, hosts)?;
+    if !force && let Some(f) = files.iter().find(|f| f.path.exists()) {
+        anyhow::bail!(
+            "{} exists: {} already holds a secure run's files (pass --force to replace them)",
+            f.path.display(),
+            out.display()
+        );
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    for f in &files {
+        write(&f.path, &f.text, f.secret)?;
+    }
+    // The config files name the folder's files by their absolute paths (they are read from
+    // anywhere), written once they are all there; a client's holds its password.
+    let abs =
+        SecureDir::new(std::fs::canonicalize(out).with_context(|| format!("resolving {}", out.display()))?);
+    for p in Principal::ALL {
+        let doc = abs.config_document(p)?;
+        let text = format!("{}\n", serde_json::to_string_pretty(&doc)?);
+        write(&dir.config(p), &text, p != Principal::Router)?;
+    }
+    Ok(dir)
 }
 
 fn router_names(hosts: &[String]) -> Vec<String> {

@@ -5,6 +5,7 @@ mod bench;
 mod bench_learner;
 mod bench_protocol;
 mod bench_runtime;
+mod bench_secure;
 mod certs;
 mod demo;
 mod eval;

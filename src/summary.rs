@@ -89,3 +89,45 @@ pub struct Restarts {
 pub struct ExpertSummary {
     pub evaluation: EvalReport,
 }
+
+#[cfg(test)]
+mod tests {
+    use mag_learner::service::accounting::{Accounting, BooksReport, Counts};
+
+    use super::*;
+
+    /// `runtime` is flattened into the document: a part that fails to read there is silently
+    /// `None` (actor ids as map keys did).
+    #[test]
+    fn a_run_summary_reads_back_its_runtime_report_with_books_keyed_by_actor() {
+        let mut books = Accounting::new(false, 4);
+        books.published_by_actor.entry(3).or_default().insert("00000000000000aa".into(), Counts::default());
+        books.invalid_by_actor.entry(5).or_default().insert("non_finite".into(), Counts::default());
+        let summary = RunSummary {
+            algorithm: Algorithm::Mag,
+            scene: "scene1".into(),
+            seed: 1,
+            training: serde_json::from_value(serde_json::json!({
+                "env_steps": 100, "steps_target": 100, "finished": true, "updates": 1, "policy_version": 1,
+                "episodes": 0, "training_reward": {"max": 0.0, "min": 0.0, "mean": 0.0, "var": 0.0},
+                "training_capture_rate": 0.0, "wall_time_s": 1.0, "sps": 100.0
+            }))
+            .unwrap(),
+            evaluation: None,
+            runtime: Some(RuntimeReport {
+                accounting: BooksReport::of(&books),
+                actor_reports: Default::default(),
+                actors: 2,
+                restarts: Restarts::default(),
+                run_wall_time_s: 12.5,
+                interrupted: false,
+            }),
+        };
+        let text = serde_json::to_string(&summary).unwrap();
+        let back: RunSummary = serde_json::from_str(&text).unwrap();
+        let runtime = back.runtime.expect("the runtime report reads back");
+        assert_eq!(runtime.run_wall_time_s, 12.5);
+        assert!(runtime.accounting.accounting.published_by_actor.contains_key(&3));
+        assert!(runtime.accounting.accounting.invalid_by_actor.contains_key(&5));
+    }
+}

@@ -242,6 +242,7 @@ impl Grants {
                 puts: &["metrics/discriminator/*"],
                 heard: &["metrics/**"],
                 subscribes: &["control"],
+                queries: &["hello"],
                 answers: &["disc/score"],
                 tokens: &["member/discriminator/**"],
                 watches: &["member/learner/**"],

@@ -174,3 +174,46 @@ fn a_peer_that_connects_off_this_machine_listens_where_other_hosts_can_reach_it(
     let got = transport::zenoh_config(&explicit).unwrap().get_json("listen/endpoints").unwrap();
     assert!(got.contains("tcp/10.0.0.2:7000") && !got.contains("0.0.0.0"), "{got}");
 }
+
+#[test]
+fn a_secure_process_must_be_a_quic_client_of_its_router_and_a_plain_one_off_this_machine_is_named() {
+    use mag_protocol::secure::{Principal, SecureDir};
+    use mag_protocol::transport::{Mode, Secure};
+
+    let dir = std::env::temp_dir().join(format!("mag-secure-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in ["ca.pem", "actor.pem", "actor.key"] {
+        std::fs::write(dir.join(f), "not read until a link opens").unwrap();
+    }
+    std::fs::write(dir.join("actor.password"), "p4ss\n").unwrap();
+    let secure = Some(Secure { dir: SecureDir::new(&dir), principal: Principal::Actor });
+    let actor = |mode, connect: &str| TransportConfig {
+        mode,
+        connect: vec![connect.into()],
+        secure: secure.clone(),
+        ..Default::default()
+    };
+    let c = transport::zenoh_config(&actor(Mode::Client, "quic/10.0.0.1:7447")).unwrap();
+    assert_eq!(c.get_json("transport/link/protocols").unwrap(), r#"["quic"]"#);
+    assert!(c.get_json("transport/auth/usrpwd/user").unwrap().contains("actor"));
+    let err = |cfg: TransportConfig| transport::zenoh_config(&cfg).unwrap_err().to_string();
+    assert!(err(actor(Mode::Peer, "quic/10.0.0.1:7447")).contains("client mode, not peer"));
+    assert!(err(actor(Mode::Client, "tcp/10.0.0.1:7447")).contains("'tcp/10.0.0.1:7447' is not secure"));
+    let mut alone = actor(Mode::Client, "quic/10.0.0.1:7447");
+    alone.connect.clear();
+    assert!(err(alone).contains("no router to connect to"));
+    let router = TransportConfig {
+        mode: Mode::Router,
+        listen: vec!["quic/0.0.0.0:7447".into()],
+        secure: secure.map(|s| Secure { principal: Principal::Router, ..s }),
+        ..Default::default()
+    };
+    assert!(err(router.clone()).contains("router.pem is missing"));
+    assert!(err(TransportConfig { mode: Mode::Peer, ..router }).contains("router mode, not peer"));
+    let _ = std::fs::remove_dir_all(&dir);
+
+    let plain = |e: &str| TransportConfig { connect: vec![e.into()], ..Default::default() };
+    assert_eq!(transport::plain_off_machine(&plain("tcp/127.0.0.1:7447")), None);
+    assert_eq!(transport::plain_off_machine(&plain("tcp/10.0.0.1:7447")), Some("tcp/10.0.0.1:7447"));
+    assert_eq!(transport::plain_off_machine(&actor(Mode::Client, "quic/10.0.0.1:7447")), None);
+}

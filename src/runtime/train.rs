@@ -397,7 +397,10 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
         p.stop(Duration::from_secs(5));
     }
     learner.stop(grace);
-    transport::close(session, transport::CLOSE_TIMEOUT).await?;
+    // Every process has ended: a session that is slow to close loses nothing of the run.
+    if let Err(e) = transport::close(session, transport::CLOSE_TIMEOUT).await {
+        tracing::warn!("mag train's own zenoh session: {e}");
+    }
     if let Some(r) = &mut router {
         r.stop(Duration::from_secs(5));
     }

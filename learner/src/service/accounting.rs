@@ -103,6 +103,7 @@ pub struct Accounting {
     pub stale: Counts,
     pub invalid: BTreeMap<String, Counts>,
     /// The invalid chunks again, per actor id and reason: which actor sends what.
+    #[serde(with = "actor_keys")]
     pub invalid_by_actor: BTreeMap<u32, BTreeMap<String, Counts>>,
     /// Lost in transit, in all: in gaps, at streams' heads and at their tails.
     pub lost: Counts,
@@ -135,6 +136,7 @@ pub struct Accounting {
     /// booked that the actor did not publish, or counts that do not add up. Zero, or a bug.
     pub disagreeing_streams: usize,
     /// `published` per actor id and incarnation (hex), for comparing with each actor's report.
+    #[serde(with = "actor_keys")]
     pub published_by_actor: BTreeMap<u32, BTreeMap<String, Counts>>,
     #[serde(skip)]
     positions: HashMap<(u32, u64, u32), Stream>,
@@ -148,6 +150,32 @@ pub struct Accounting {
     reach: u64,
     #[serde(skip)]
     closed: bool,
+}
+
+/// Maps keyed by actor id, read and written with the ids as strings (JSON's object keys). serde
+/// reads integer keys from strings only when it parses JSON itself, not when the books are one
+/// part of a flattened document (`summary.json`), which then failed to read silently.
+mod actor_keys {
+    use std::collections::BTreeMap;
+
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<V: Serialize, S: Serializer>(m: &BTreeMap<u32, V>, s: S) -> Result<S::Ok, S::Error> {
+        s.collect_map(m.iter().map(|(k, v)| (k.to_string(), v)))
+    }
+
+    pub fn deserialize<'de, V: Deserialize<'de>, D: Deserializer<'de>>(
+        d: D,
+    ) -> Result<BTreeMap<u32, V>, D::Error> {
+        BTreeMap::<String, V>::deserialize(d)?
+            .into_iter()
+            .map(|(k, v)| {
+                k.parse()
+                    .map(|k| (k, v))
+                    .map_err(|_| serde::de::Error::custom(format!("actor id '{k}' is not a number")))
+            })
+            .collect()
+    }
 }
 
 /// Chunks beyond its credit window an honest actor may still send: one each time it waited 3 s
