@@ -246,7 +246,6 @@ impl Grants {
                 answers: &["disc/score"],
                 tokens: &["member/discriminator/**"],
                 watches: &["member/learner/**"],
-                ..Grants::default()
             },
             Principal::Monitor => {
                 Grants { subscribes: &["metrics/**"], watches: &["member/**"], ..Grants::default() }

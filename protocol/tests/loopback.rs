@@ -205,7 +205,7 @@ fn a_secure_process_must_be_a_quic_client_of_its_router_and_a_plain_one_off_this
     let router = TransportConfig {
         mode: Mode::Router,
         listen: vec!["quic/0.0.0.0:7447".into()],
-        secure: secure.map(|s| Secure { principal: Principal::Router, ..s }),
+        secure: secure.clone().map(|s| Secure { principal: Principal::Router, ..s }),
         ..Default::default()
     };
     assert!(err(router.clone()).contains("router.pem is missing"));
