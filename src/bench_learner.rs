@@ -47,7 +47,7 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
     anyhow::ensure!(repeats > 0, "--repeats must be at least 1");
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let net = NetConfig { hidden: vec![128, 128], activation: Activation::Swish, ..NetConfig::default() };
-    // The KL bound is off so that every update does all 3 x 32 minibatches.
+    // The KL bound is off so that every update does all its epochs x 32 minibatches.
     let ppo_cfg = PpoConfig {
         buffer_size: 2048,
         batch_size: 64,
@@ -58,20 +58,26 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
         critic: net,
         ..PpoConfig::default()
     };
+    // 3 passes: the paper's setting; 20: the shipped MAG config's (`configs/runs/mag-scene1.toml`).
+    let pass_counts = [3u32, 20];
     let signals = vec![
         Signal { name: "extrinsic".into(), gamma: 0.9, bootstrap_terminals: false },
         Signal { name: "gail".into(), gamma: 0.99, bootstrap_terminals: true },
     ];
-    let mut ppo_times = Vec::new();
-    for r in 0..repeats {
-        let mut ppo = Ppo::new(ppo_cfg.clone(), AUV_OBS_DIM, AUV_ACT_DIM, signals.clone(), r as u64)?;
-        let mut seg = segment(&mut rng, 2048);
-        let gail: Vec<f32> = (0..2048).map(|t| (t % 13) as f32 * 0.05).collect();
-        seg.add_signal(&gail);
-        let t0 = Instant::now();
-        let st = ppo.update(std::slice::from_ref(&seg))?;
-        ppo_times.push(t0.elapsed().as_secs_f64());
-        anyhow::ensure!(st.minibatches == 96, "expected 96 minibatches, did {}", st.minibatches);
+    let mut ppo_times = vec![Vec::new(); pass_counts.len()];
+    for (times, &epochs) in ppo_times.iter_mut().zip(&pass_counts) {
+        for r in 0..repeats {
+            let cfg = PpoConfig { epochs, ..ppo_cfg.clone() };
+            let mut ppo = Ppo::new(cfg, AUV_OBS_DIM, AUV_ACT_DIM, signals.clone(), r as u64)?;
+            let mut seg = segment(&mut rng, 2048);
+            let gail: Vec<f32> = (0..2048).map(|t| (t % 13) as f32 * 0.05).collect();
+            seg.add_signal(&gail);
+            let t0 = Instant::now();
+            let st = ppo.update(std::slice::from_ref(&seg))?;
+            times.push(t0.elapsed().as_secs_f64());
+            let want = 32 * epochs;
+            anyhow::ensure!(st.minibatches == want, "expected {want} minibatches, did {}", st.minibatches);
+        }
     }
 
     let sac_cfg = SacConfig { warmup_steps: 0, ..SacConfig::default() };
@@ -118,12 +124,15 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
     }
     println!("bench learner: burn 0.22.1 Flex, one thread, {repeats} repeats, medians");
     let mut t = crate::table::new(&["measure", "median", "unit", "target"]);
-    t.add_row(vec![
-        "PPO update, buffer 2048, minibatch 64, 3 epochs, 2 x 128, two value heads".to_string(),
-        format!("{:.3}", median(ppo_times)),
-        "s".into(),
-        "<= 0.3".into(),
-    ]);
+    // Targets of the learner-speed issue: 0.40 s for 20 passes, the 3-pass update in proportion.
+    for ((times, epochs), target) in ppo_times.into_iter().zip(pass_counts).zip(["<= 0.06", "<= 0.40"]) {
+        t.add_row(vec![
+            format!("PPO update, buffer 2048, minibatch 64, {epochs} epochs, 2 x 128, two value heads"),
+            format!("{:.3}", median(times)),
+            "s".into(),
+            target.into(),
+        ]);
+    }
     t.add_row(vec![
         "SAC, batch 128, 2 x 256, twin Q + targets + actor + temperature".to_string(),
         format!("{:.0}", median(sac_rates)),
