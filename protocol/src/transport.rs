@@ -479,6 +479,24 @@ pub async fn reply<M: Message>(query: Query, msg: &M) -> Result<(), TransportErr
     query.reply(key.clone(), bytes).await.map_err(|e| TransportError::Send { key, message: e.to_string() })
 }
 
+/// Sends a query on `key` with an optional message as payload; its replies arrive on the
+/// returned channel until `timeout`.
+async fn send_query<Q: Message>(
+    session: &Session,
+    key: &str,
+    payload: Option<&Q>,
+    timeout: Duration,
+    consolidation: zenoh::query::ConsolidationMode,
+) -> Result<FifoChannelHandler<zenoh::query::Reply>, TransportError> {
+    let mut get = session.get(key).timeout(timeout).consolidation(consolidation);
+    if let Some(msg) = payload {
+        let bytes =
+            codec::encode(msg).map_err(|source| TransportError::Encode { key: key.to_owned(), source })?;
+        get = get.payload(bytes);
+    }
+    get.await.map_err(|e| TransportError::Send { key: key.to_owned(), message: e.to_string() })
+}
+
 /// Sends a query (with an optional message as payload) and returns the first reply that
 /// decodes as `R`, or `None` when none came within `timeout`.
 pub async fn query<Q: Message, R: Message>(
@@ -488,14 +506,7 @@ pub async fn query<Q: Message, R: Message>(
     timeout: Duration,
     limit: usize,
 ) -> Result<Option<Result<R, CodecError>>, TransportError> {
-    let mut get = session.get(key).timeout(timeout);
-    if let Some(msg) = payload {
-        let bytes =
-            codec::encode(msg).map_err(|source| TransportError::Encode { key: key.to_owned(), source })?;
-        get = get.payload(bytes);
-    }
-    let replies =
-        get.await.map_err(|e| TransportError::Send { key: key.to_owned(), message: e.to_string() })?;
+    let replies = send_query(session, key, payload, timeout, zenoh::query::ConsolidationMode::Auto).await?;
     while let Ok(reply) = replies.recv_async().await {
         if let Ok(sample) = reply.result() {
             return Ok(Some(codec::decode_with_limit(&sample.payload().to_bytes(), limit)));
@@ -522,14 +533,7 @@ pub async fn query_fitting<Q: Message, R: Message>(
     limit: usize,
     mut fits: impl FnMut(&R) -> Result<(), String>,
 ) -> Result<Fitting<R>, TransportError> {
-    let mut get = session.get(key).timeout(timeout).consolidation(zenoh::query::ConsolidationMode::None);
-    if let Some(msg) = payload {
-        let bytes =
-            codec::encode(msg).map_err(|source| TransportError::Encode { key: key.to_owned(), source })?;
-        get = get.payload(bytes);
-    }
-    let replies =
-        get.await.map_err(|e| TransportError::Send { key: key.to_owned(), message: e.to_string() })?;
+    let replies = send_query(session, key, payload, timeout, zenoh::query::ConsolidationMode::None).await?;
     let mut refused = Vec::new();
     while let Ok(reply) = replies.recv_async().await {
         let Ok(sample) = reply.result() else { continue };
