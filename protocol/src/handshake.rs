@@ -1,8 +1,8 @@
-//! The handshake a process makes before it takes part in a run: it sends its [`Hello`] to the
-//! learner's hello queryable, the learner answers with its own, and each side checks the other's
-//! (protocol version, run, observation and action sizes, scene config hash). A refused actor
-//! ends with the [`Rejection`] naming the field and both values; the learner books whatever
-//! chunks it still sends as invalid (`refused`).
+//! The handshake a process (an actor, the discriminator) makes before it takes part in a run:
+//! it sends its [`Hello`] to the learner's hello queryable, the learner answers with its own,
+//! and each side checks the other's (protocol version, run, observation and action sizes, scene
+//! config hash). A refused process ends with the [`Rejection`] naming the field and both
+//! values; the learner books whatever chunks a refused actor still sends as invalid (`refused`).
 
 use std::time::{Duration, Instant};
 
