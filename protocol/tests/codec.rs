@@ -120,12 +120,18 @@ proptest! {
         prop_assert!(matches!(err, CodecError::Truncated { .. }), "{err:?}");
     }
 
+    /// No flipped bit yields another message: the checksum covers the body, and a flip in the
+    /// header's protocol version that lands on another version this build reads the message's
+    /// layout in (version 3 -> 2: a chunk reads the same since 2) decodes to the same message.
     #[test]
-    fn every_bit_flip_is_detected(c in chunk(), byte in 0usize..10_000, bit in 0u8..8) {
+    fn every_bit_flip_is_detected_or_changes_nothing(c in chunk(), byte in 0usize..10_000, bit in 0u8..8) {
         let mut bytes = codec::encode(&c).unwrap();
         let i = byte % bytes.len();
         bytes[i] ^= 1 << bit;
-        prop_assert!(codec::decode::<TrajectoryChunk>(&bytes).is_err());
+        match codec::decode::<TrajectoryChunk>(&bytes) {
+            Err(_) => {}
+            Ok(d) => prop_assert!((4..6).contains(&i) && same_bytes(&d, &c), "flip at byte {i} decoded"),
+        }
     }
 }
 
