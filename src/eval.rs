@@ -4,7 +4,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use mag_actor::eval::{EvalReport, EvalSettings, Trace, TrackingSummary, evaluate};
+use mag_actor::config::Start;
+use mag_actor::eval::{EvalReport, EvalSettings, Trace, TrackingSummary, evaluate, paper_style};
 use mag_actor::policy::Policy;
 use mag_actor::scene::Scene;
 
@@ -27,6 +28,10 @@ pub struct EvalArgs {
     /// Run seed.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Start distribution of the episodes instead of the scene's `test_start` (`far`, `near`,
+    /// `mixed`): `--start near --episodes 1 --steps 2000` is the paper-style test.
+    #[arg(long)]
+    start: Option<Start>,
     /// Write the report as JSON to this file.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -48,7 +53,11 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(a.steps > 0, "--steps must be at least 1");
     let scene = Scene::load(&a.scene)?;
-    let cfg = scene.auv()?;
+    let mut cfg = scene.auv()?.clone();
+    if let Some(start) = a.start {
+        cfg.episode.test_start = start;
+    }
+    let cfg = &cfg;
     let mut policy = crate::policy::resolve(&a.policy, cfg)?;
     // Shadowed only for the step trace: the expert plans at every step, which would slow a
     // plain evaluation for nothing.
@@ -119,8 +128,13 @@ fn write_steps(path: &Path, traces: &[Trace]) -> anyhow::Result<()> {
 
 fn print_report(r: &EvalReport) {
     println!(
-        "scene {} | policy {} | {} episodes x {} steps | seed {}",
-        r.scene, r.policy, r.episodes, r.steps_per_episode, r.seed
+        "scene {} | policy {} | {} episodes x {} steps | {} starts | seed {}",
+        r.scene,
+        r.policy,
+        r.episodes,
+        r.steps_per_episode,
+        r.start.name(),
+        r.seed
     );
     let mut table = crate::table::new(&[
         "ep",
@@ -175,15 +189,25 @@ fn print_report(r: &EvalReport) {
     );
 }
 
-/// The Monte Carlo tracking test of a trained policy at the end of a run: logs one line and
-/// returns the report for the run's summary, with the trace of the first episode.
+/// The tests of a trained policy at the end of a run.
+pub struct FinalTests {
+    /// The Monte Carlo tracking test, from the scene's own starts.
+    pub tracking: EvalReport,
+    /// The paper's test: one 2000-step simulation started near the target.
+    pub paper_style: EvalReport,
+    /// The first episode of the tracking test, step by step.
+    pub first: Trace,
+}
+
+/// Runs the Monte Carlo tracking test and the paper-style test of a trained policy at the end
+/// of a run, both from `seed`, and logs a line for each.
 pub fn final_evaluation(
     scene: &Scene,
     snapshot: mag_protocol::snapshot::PolicySnapshot,
     episodes: u32,
     steps: u32,
     seed: u64,
-) -> anyhow::Result<(EvalReport, mag_actor::eval::Trace)> {
+) -> anyhow::Result<FinalTests> {
     use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
     let cfg = scene.auv()?;
     let mut policy = mag_actor::snapshot_policy::SnapshotPolicy::new(
@@ -193,17 +217,22 @@ pub fn final_evaluation(
         AUV_ACT_DIM,
     )
     .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (report, mut traces) =
+    let (tracking, mut traces) =
         evaluate(cfg, scene.config_hash(), &mut policy, None, EvalSettings { episodes, steps, seed })?;
-    let t = &report.pooled.tracking;
+    let t = &tracking.pooled.tracking;
+    let after = tracking.pooled.after_capture.as_ref();
     tracing::info!(
-        "evaluation: d {:.3} m, Var_d {:.3}, collisions {}, capture rate {:.2}",
+        "evaluation: d {:.3} m, Var_d {:.3}, collisions {}, capture rate {:.2}, d after capture {}",
         t.mean_distance,
         t.var_distance,
         t.collisions,
-        report.pooled.capture_rate
+        tracking.pooled.capture_rate,
+        after.map_or("-".into(), |a| format!("{:.3} m", a.mean_distance))
     );
-    Ok((report, traces.swap_remove(0)))
+    let (paper_style, _) = paper_style(cfg, scene.config_hash(), &mut policy, seed)?;
+    let p = &paper_style.pooled.tracking;
+    tracing::info!("paper-style test: d {:.3} m, Var_d {:.3}", p.mean_distance, p.var_distance);
+    Ok(FinalTests { tracking, paper_style, first: traces.swap_remove(0) })
 }
 
 #[cfg(test)]
@@ -312,5 +341,29 @@ mod tests {
             straight.per_episode.iter().all(|e| e.first_capture_step.is_none() && e.after_capture.is_none())
         );
         assert!(straight.pooled.after_capture.is_none() && straight.pooled.steps_to_capture.is_none());
+    }
+
+    #[test]
+    fn the_paper_style_test_is_one_2000_step_simulation_from_a_near_start() {
+        let scene = Scene::load("scene1").unwrap();
+        let cfg = scene.auv().unwrap();
+        let mut expert = Expert::new(cfg);
+        let (report, trace) = paper_style(cfg, scene.config_hash(), &mut expert, 11).unwrap();
+        assert_eq!((report.episodes, report.steps_per_episode, report.start), (1, 2000, Start::Near));
+        assert_eq!(trace.distance.len(), 2000);
+        // It starts 3 m behind the target at its speed: the approach takes seconds (from far
+        // starts the expert's first capture comes after 220-770 steps).
+        assert!(trace.distance[0] < 3.1, "{}", trace.distance[0]);
+        let first = report.per_episode[0].first_capture_step.expect("the expert captures from a near start");
+        assert!(first < 400, "first capture at step {first}");
+        let far = EvalSettings { episodes: 1, steps: 2000, seed: 11 };
+        let (from_far, _) = evaluate(cfg, scene.config_hash(), &mut Expert::new(cfg), None, far).unwrap();
+        assert_eq!(from_far.start, Start::Far, "the tracking test keeps the scene's test_start");
+        assert!(
+            report.pooled.tracking.mean_distance < from_far.pooled.tracking.mean_distance,
+            "near {} against far {}",
+            report.pooled.tracking.mean_distance,
+            from_far.pooled.tracking.mean_distance
+        );
     }
 }

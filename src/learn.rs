@@ -107,15 +107,15 @@ pub fn learn(
             let (policy, mut summary) = train(cfg, envs, expert, &run_dir, bar)?;
             let mut trace = None;
             if let Some(e) = eval {
-                let (report, first) = crate::eval::final_evaluation(
+                let tests = crate::eval::final_evaluation(
                     scene,
                     policy,
                     e.episodes,
                     e.steps,
                     mag_protocol::seeds::evaluation(cfg.seed),
                 )?;
-                summary.evaluation = Some(Evaluation::Tracking(Box::new(report)));
-                trace = Some(first);
+                summary.set_tests(tests.tracking, tests.paper_style);
+                trace = Some(tests.first);
             }
             (summary, trace)
         }

@@ -20,6 +20,10 @@ pub struct RunSummary {
     /// The final test of the trained policy; none when it was skipped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub evaluation: Option<Evaluation>,
+    /// The paper-style test of the trained policy (AUV scenes): one 2000-step simulation
+    /// started near the target.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paper_style: Option<Box<EvalReport>>,
     /// What the processes of a distributed run (`mag train`) did.
     #[serde(flatten)]
     pub runtime: Option<RuntimeReport>,
@@ -33,8 +37,15 @@ impl RunSummary {
             seed: cfg.seed,
             training,
             evaluation: None,
+            paper_style: None,
             runtime: None,
         }
+    }
+
+    /// Records the tracking test and the paper-style test of an AUV run.
+    pub fn set_tests(&mut self, tracking: EvalReport, paper_style: EvalReport) {
+        self.evaluation = Some(Evaluation::Tracking(Box::new(tracking)));
+        self.paper_style = Some(Box::new(paper_style));
     }
 
     /// The pooled tracking test, when the run had one.
@@ -88,6 +99,9 @@ pub struct Restarts {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ExpertSummary {
     pub evaluation: EvalReport,
+    /// The expert's paper-style test (summaries written before it existed have none).
+    #[serde(default)]
+    pub paper_style: Option<EvalReport>,
 }
 
 #[cfg(test)]
@@ -114,6 +128,7 @@ mod tests {
             }))
             .unwrap(),
             evaluation: None,
+            paper_style: None,
             runtime: Some(RuntimeReport {
                 accounting: BooksReport::of(&books),
                 actor_reports: Default::default(),

@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::actuator::{ActuatorState, Actuators};
-use crate::config::SceneConfig;
+use crate::config::{SceneConfig, Start};
 use crate::current::Current;
 use crate::env::{Env, EnvError, Step, check_action};
 use crate::geometry::{Body, Contacts, Hull, Inertia, World, closest_on_segment};
@@ -184,6 +184,65 @@ impl AuvEnv {
         self.current.velocity_at(self.vehicle.x, self.vehicle.y, m.world.half, m.cfg.current.wall_layer)
     }
 
+    /// Draws the target's start on its loop, moving along it.
+    fn place_target(&mut self) {
+        let m = &self.model;
+        self.target = TargetState::reset(&m.path, &mut self.rng);
+        let speed = self.target.loop_speed(&m.cfg.target);
+        let (_, (tx, ty)) = m.path.at(self.target.s);
+        self.target_vel = (speed * tx, speed * ty);
+    }
+
+    /// [`Start::Far`]: at rest relative to the ground, the water moving past the vehicle.
+    fn start_far(&mut self) -> Result<(), EnvError> {
+        let m = Arc::clone(&self.model);
+        let ep = &m.cfg.episode;
+        let half = m.world.half;
+        for _ in 0..START_ATTEMPTS {
+            let x = self.rng.random_range(-half..half);
+            let y = self.rng.random_range(-half..half);
+            let psi = self.rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+            let v = VehicleState::at_rest(x, y, psi);
+            let far = (x - self.target.x).hypot(y - self.target.y) >= ep.min_start_distance;
+            let room = ep.start_heading_room;
+            let (ax, ay) = (x + room * v.c, y + room * v.s);
+            if far
+                && m.world.is_clear(&m.hull, x, y, v.c, v.s, ep.start_clearance)
+                && m.world.is_clear(&m.hull, ax, ay, v.c, v.s, 0.0)
+            {
+                self.vehicle = v;
+                let (cx, cy) = self.current_here();
+                (self.vehicle.u, self.vehicle.v) = self.vehicle.world_to_body(-cx, -cy);
+                return Ok(());
+            }
+        }
+        Err(EnvError::NoStartPose(START_ATTEMPTS))
+    }
+
+    /// [`Start::Near`]: `near_distance` behind the target on its loop, heading along the loop
+    /// with the target's ground velocity and the thrust that holds its speed through the water.
+    /// A pose without `start_clearance` (an obstacle by the loop) draws the target again.
+    fn start_near(&mut self) -> Result<(), EnvError> {
+        let m = Arc::clone(&self.model);
+        let ep = &m.cfg.episode;
+        for _ in 0..START_ATTEMPTS {
+            let ((x, y), (tx, ty)) = m.path.at(self.target.s - ep.near_distance);
+            let v = VehicleState::at_rest(x, y, ty.atan2(tx));
+            if m.world.is_clear(&m.hull, x, y, v.c, v.s, ep.start_clearance) {
+                self.vehicle = v;
+                let (cx, cy) = self.current_here();
+                let (u, w) = v.world_to_body(self.target_vel.0 - cx, self.target_vel.1 - cy);
+                (self.vehicle.u, self.vehicle.v) = (u, w);
+                // Steady surge: thrust balances the drag X_u|u| u |u|.
+                let thrust = -m.cfg.vehicle.x_uu * u * u.abs();
+                self.act.thrust = thrust.clamp(0.0, m.actuators.max_thrust());
+                return Ok(());
+            }
+            self.place_target();
+        }
+        Err(EnvError::NoStartPose(START_ATTEMPTS))
+    }
+
     fn distance(&self) -> f64 {
         (self.vehicle.x - self.target.x).hypot(self.vehicle.y - self.target.y)
     }
@@ -231,36 +290,20 @@ impl Env for AuvEnv {
         let cfg = &m.cfg;
         self.rng = ChaCha8Rng::seed_from_u64(seed);
         self.current = Current::reset(&cfg.current, &mut self.rng);
-        self.target = TargetState::reset(&m.path, &mut self.rng);
-        let speed = self.target.loop_speed(&cfg.target);
-        let (_, (tx, ty)) = m.path.at(self.target.s);
-        self.target_vel = (speed * tx, speed * ty);
-        let half = m.world.half;
+        self.place_target();
         let ep = &cfg.episode;
-        let mut attempt = 0;
-        self.vehicle = loop {
-            if attempt == START_ATTEMPTS {
-                return Err(EnvError::NoStartPose(START_ATTEMPTS));
-            }
-            attempt += 1;
-            let x = self.rng.random_range(-half..half);
-            let y = self.rng.random_range(-half..half);
-            let psi = self.rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-            let v = VehicleState::at_rest(x, y, psi);
-            let far = (x - self.target.x).hypot(y - self.target.y) >= ep.min_start_distance;
-            let room = ep.start_heading_room;
-            let (ax, ay) = (x + room * v.c, y + room * v.s);
-            if far
-                && m.world.is_clear(&m.hull, x, y, v.c, v.s, ep.start_clearance)
-                && m.world.is_clear(&m.hull, ax, ay, v.c, v.s, 0.0)
-            {
-                break v;
-            }
+        // A far start draws nothing more, so that its episodes stay those of every earlier version.
+        let near = match ep.start {
+            Start::Far => false,
+            Start::Near => true,
+            Start::Mixed => self.rng.random::<f64>() < ep.near_fraction,
         };
-        // At rest relative to the ground: the water moves past the vehicle.
-        let (cx, cy) = self.current_here();
-        (self.vehicle.u, self.vehicle.v) = self.vehicle.world_to_body(-cx, -cy);
         self.act = ActuatorState::default();
+        if near {
+            self.start_near()?;
+        } else {
+            self.start_far()?;
+        }
         self.steps = 0;
         self.in_contact = false;
         self.observe(obs);

@@ -318,6 +318,56 @@ pub struct EpisodeConfig {
     /// turn away from (the vehicle turns with a radius of about 6 m and cannot reverse).
     /// Default 4.
     pub start_heading_room: f64,
+    /// Where training episodes and recorded demonstrations start. Default `far`.
+    pub start: Start,
+    /// Where the episodes of the Monte Carlo tracking test start (`mag eval`, the runs' final
+    /// test), kept apart from `start` so that policies trained from other starts are tested
+    /// alike. Default `far`. The paper-style test always starts near.
+    pub test_start: Start,
+    /// How far behind the target a near start puts the vehicle's centre, measured along the
+    /// target's loop (m). Default 3: beyond the capture distance, so that the first steps are a
+    /// short approach, as in the paper, whose training episodes all capture within about 190 steps.
+    pub near_distance: f64,
+    /// With `start = "mixed"`, the fraction of episodes that start near (0..=1). Default 0.5.
+    pub near_fraction: f64,
+}
+
+/// The start distribution of episodes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Start {
+    /// At rest (relative to the ground), anywhere in the pool at least `min_start_distance` from
+    /// the target, with any heading that leaves `start_heading_room` of free water ahead.
+    #[default]
+    Far,
+    /// `near_distance` behind the target on its loop, heading along the loop at the target's
+    /// speed with the thrust that holds that speed: the vehicle is already tracking, as at the
+    /// start of the paper's tests (its mean coordinates cover part of one lap).
+    Near,
+    /// Near with probability `near_fraction`, far otherwise.
+    Mixed,
+}
+
+impl Start {
+    /// As written in a scene file.
+    pub fn name(self) -> &'static str {
+        match self {
+            Start::Far => "far",
+            Start::Near => "near",
+            Start::Mixed => "mixed",
+        }
+    }
+}
+
+impl std::str::FromStr for Start {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Start::Far, Start::Near, Start::Mixed]
+            .into_iter()
+            .find(|x| x.name() == s)
+            .ok_or_else(|| format!("'{s}' is not a start distribution: far, near or mixed"))
+    }
 }
 
 impl Default for EpisodeConfig {
@@ -329,6 +379,10 @@ impl Default for EpisodeConfig {
             min_start_distance: 5.0,
             start_clearance: 1.5,
             start_heading_room: 4.0,
+            start: Start::Far,
+            test_start: Start::Far,
+            near_distance: 3.0,
+            near_fraction: 0.5,
         }
     }
 }
@@ -428,6 +482,12 @@ impl SceneConfig {
         non_negative(e.min_start_distance, "episode.min_start_distance")?;
         non_negative(e.start_clearance, "episode.start_clearance")?;
         non_negative(e.start_heading_room, "episode.start_heading_room")?;
+        positive(e.near_distance, "episode.near_distance")?;
+        check(
+            (0.0..=1.0).contains(&e.near_fraction),
+            "episode.near_fraction",
+            &format!("must be in 0..=1, got {}", e.near_fraction),
+        )?;
         check(
             e.min_start_distance < self.pool.size,
             "episode.min_start_distance",
@@ -494,5 +554,10 @@ mod tests {
         let mut c = SceneConfig::default();
         c.expert.plan_step = 0.0;
         assert_eq!(c.validate().unwrap_err().field, "expert.plan_step");
+        let mut c = SceneConfig::default();
+        c.episode.near_fraction = 1.5;
+        assert_eq!(c.validate().unwrap_err().field, "episode.near_fraction");
+        let e = toml::from_str::<SceneConfig>("[episode]\nstart = \"sideways\"").unwrap_err().to_string();
+        assert!(e.contains("sideways") && e.contains("near"), "{e}");
     }
 }

@@ -8,7 +8,7 @@ use mag_protocol::stats::{Moments, Spread};
 use serde::{Deserialize, Serialize};
 
 use crate::auv_env::{AuvEnv, AuvModel, Mode};
-use crate::config::SceneConfig;
+use crate::config::{SceneConfig, Start};
 use crate::env::{Env, EnvError, episode_seed};
 use crate::policy::Policy;
 
@@ -129,6 +129,9 @@ impl Pooled {
 pub struct EvalReport {
     pub scene: String,
     pub scene_hash: String,
+    /// The start distribution of the test's episodes (reports written before it existed: far).
+    #[serde(default)]
+    pub start: Start,
     pub policy: String,
     pub episodes: u32,
     pub steps_per_episode: u32,
@@ -172,7 +175,9 @@ pub fn evaluate(
     mut shadow: Option<&mut dyn Policy>,
     settings: EvalSettings,
 ) -> Result<(EvalReport, Vec<Trace>), EnvError> {
-    let model: Arc<AuvModel> = AuvModel::new(scene);
+    let mut tested = scene.clone();
+    tested.episode.start = scene.episode.test_start;
+    let model: Arc<AuvModel> = AuvModel::new(&tested);
     let mut env = AuvEnv::new(model, Mode::Tracking { steps: settings.steps });
     let mut obs = vec![0.0f32; AUV_OBS_DIM];
     let mut action = [0.0f32; 2];
@@ -262,6 +267,7 @@ pub fn evaluate(
     let report = EvalReport {
         scene: scene.name.clone(),
         scene_hash: format!("{scene_hash:016x}"),
+        start: scene.episode.test_start,
         policy: policy.name(),
         episodes: settings.episodes,
         steps_per_episode: settings.steps,
@@ -270,4 +276,24 @@ pub fn evaluate(
         per_episode,
     };
     Ok((report, traces))
+}
+
+/// Steps of the paper's test simulation, the N of eq. (13).
+pub const PAPER_STEPS: u32 = 2000;
+
+/// The test as the paper ran it: one continuous simulation of [`PAPER_STEPS`] steps that starts
+/// near the target ([`Start::Near`], whatever the scene's own start), so that its d, Var_d and
+/// mean coordinates measure tracking rather than a long approach. `scene_hash` is the hash of
+/// the scene as configured; the report's `start` says that the start was near.
+pub fn paper_style(
+    scene: &SceneConfig,
+    scene_hash: u64,
+    policy: &mut dyn Policy,
+    seed: u64,
+) -> Result<(EvalReport, Trace), EnvError> {
+    let mut near = scene.clone();
+    near.episode.test_start = Start::Near;
+    let settings = EvalSettings { episodes: 1, steps: PAPER_STEPS, seed };
+    let (report, mut traces) = evaluate(&near, scene_hash, policy, None, settings)?;
+    Ok((report, traces.swap_remove(0)))
 }

@@ -2,7 +2,7 @@
 //! obstacles, and the vector of environments.
 
 use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
-use mag_actor::config::{Obstacle, SceneConfig};
+use mag_actor::config::{Obstacle, SceneConfig, Start};
 use mag_actor::env::{Env, EnvError, VecEnv};
 use mag_actor::scene::Scene;
 use mag_protocol::spaces::{AUV_OBS_DIM, OBS_AUV_POS, OBS_RAYS, SENSOR_RAYS};
@@ -62,6 +62,65 @@ fn starts_are_clear_far_from_the_target_and_at_rest() {
         assert_eq!((v.u, v.v, v.r), (0.0, 0.0, 0.0));
         assert_eq!(obs[OBS_AUV_POS], v.x as f32);
     }
+}
+
+#[test]
+fn a_near_start_is_behind_the_target_on_its_loop_moving_with_it() {
+    for name in ["scene1", "scene2", "scene3"] {
+        let mut cfg = scene(name);
+        cfg.episode.start = Start::Near;
+        let mut e = env(&cfg, Mode::Tracking { steps: 50 });
+        let mut obs = vec![0.0; AUV_OBS_DIM];
+        for seed in 0..200 {
+            e.reset(seed, &mut obs).unwrap();
+            let (v, t) = (*e.vehicle(), *e.target());
+            let d = (v.x - t.x).hypot(v.y - t.y);
+            // Along a corner the chord is shorter than the arc, never shorter than the capture distance.
+            assert!(d <= cfg.episode.near_distance + 1e-9 && d > 2.0, "{name} seed {seed}: d {d}");
+            let (cx, cy) = e.current().velocity_at(v.x, v.y, 12.5, cfg.current.wall_layer);
+            let (gx, gy) = v.body_to_world(v.u, v.v);
+            let (gx, gy) = (gx + cx, gy + cy);
+            let speed = t.loop_speed(&cfg.target);
+            assert!((gx.hypot(gy) - speed).abs() < 1e-9, "{name} seed {seed}: moves with the target");
+            let towards = ((t.x - v.x) * v.c + (t.y - v.y) * v.s) / d;
+            assert!(towards > 0.7, "{name} seed {seed}: heads towards the target ({towards})");
+            for o in &cfg.obstacles {
+                assert!((v.x - o.x).hypot(v.y - o.y) > o.radius + 1.5);
+            }
+        }
+        // The start's thrust holds the start's speed: with that throttle and the rudder amidships
+        // the vehicle keeps its surge for a second.
+        e.reset(7, &mut obs).unwrap();
+        let u0 = e.vehicle().u;
+        let throttle = (2.0 * e.actuators().thrust / cfg.actuators.max_thrust - 1.0) as f32;
+        for _ in 0..10 {
+            e.step(&[throttle, 0.0], &mut obs).unwrap();
+        }
+        assert!((e.vehicle().u - u0).abs() < 0.02, "{name}: surge {u0} -> {}", e.vehicle().u);
+    }
+}
+
+#[test]
+fn a_mixed_start_draws_near_starts_at_its_fraction_and_far_ones_otherwise() {
+    let mut cfg = scene("scene1");
+    cfg.episode.start = Start::Mixed;
+    cfg.episode.near_fraction = 0.25;
+    let mut e = env(&cfg, Mode::Training);
+    let mut obs = vec![0.0; AUV_OBS_DIM];
+    let mut near = 0;
+    for seed in 0..800 {
+        e.reset(seed, &mut obs).unwrap();
+        let (v, t) = (e.vehicle(), e.target());
+        let d = (v.x - t.x).hypot(v.y - t.y);
+        if d <= cfg.episode.near_distance {
+            near += 1;
+            assert!(v.u > 0.0);
+        } else {
+            assert!(d >= cfg.episode.min_start_distance);
+            assert_eq!((v.u, v.v, v.r), (0.0, 0.0, 0.0));
+        }
+    }
+    assert!((150..=250).contains(&near), "{near} of 800 near starts at a fraction of 0.25");
 }
 
 #[test]

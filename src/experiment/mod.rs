@@ -20,7 +20,7 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use mag_actor::eval::{EvalSettings, evaluate};
+use mag_actor::eval::{EvalSettings, evaluate, paper_style};
 use mag_actor::expert::Expert;
 use mag_actor::scene::Scene;
 use mag_protocol::demo::Demonstrations;
@@ -368,8 +368,12 @@ fn run_job(job: &Job, out: &Path, len: suite::Lengths, bar: &ProgressBar) -> any
             let settings = EvalSettings { episodes: len.eval_episodes, steps: len.eval_steps, seed };
             let (report, traces) = evaluate(cfg, scene.config_hash(), &mut expert, None, settings)?;
             results::write_trace(&RunDir::new(dir).trace(), &traces[0])?;
-            let line = format!("d {:.2} m", report.pooled.tracking.mean_distance);
-            run_dir::write_json(&done, &ExpertSummary { evaluation: report })?;
+            let (paper, _) = paper_style(cfg, scene.config_hash(), &mut expert, seed)?;
+            let line = format!(
+                "d {:.2} m, paper-style d {:.2} m",
+                report.pooled.tracking.mean_distance, paper.pooled.tracking.mean_distance
+            );
+            run_dir::write_json(&done, &ExpertSummary { evaluation: report, paper_style: Some(paper) })?;
             Ok(line)
         }
         Job::Demos(spec) => {

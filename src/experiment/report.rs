@@ -6,11 +6,13 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
+use mag_actor::eval::TrackingSummary;
 
 use super::figures;
 use super::paper;
-use super::results::{Cell, Outcome, Results};
+use super::results::{Cell, Outcome, Results, WINDOW_STEPS};
 use super::suite::{ALGORITHMS, SHORT_ALGORITHMS, Suite, algorithm_label};
+
 use crate::run_config::Algorithm;
 
 /// Wall-clock time spent by the invocations that ran jobs, kept across resumptions.
@@ -60,6 +62,14 @@ fn mean_of(o: &[Outcome], f: impl Fn(&Outcome) -> f64) -> Option<f64> {
     let v: Vec<f64> = of(o, f).into_iter().filter(|v| v.is_finite()).collect();
     (!v.is_empty()).then(|| mean_std(&v).0)
 }
+
+/// After the first capture, MAG's d may be at most this many times the expert's, and its
+/// fraction of steps within epsilon at least [`WITHIN_RATIO_BAR`] times the expert's.
+const AFTER_D_RATIO_BAR: f64 = 1.15;
+const WITHIN_RATIO_BAR: f64 = 0.75;
+
+/// Collision violations per 2000-step simulation that MAG may make in scene 3 (the paper's: 1).
+const CV_BAR: f64 = 1.0;
 
 /// Which way a metric of a claim improves.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -178,7 +188,59 @@ fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<
             )?;
         }
     }
+    let mag_and_expert = |steps: u64, s: &str, f: &dyn Fn(&Outcome) -> f64| {
+        mean_of(outcomes(r.cell(Algorithm::Mag, s, steps)), f).zip(mean_of(r.expert(s), f))
+    };
+    let after_d = |o: &Outcome| after(o, |a| a.mean_distance);
+    let after_within = |o: &Outcome| after(o, |a| a.within_epsilon);
+    for steps in [long, short] {
+        for s in r.scenes.iter().take(2) {
+            if let Some((m, e)) = mag_and_expert(steps, s, &after_d) {
+                writeln!(
+                    w,
+                    "- After the first capture, MAG's d in {s} at {steps} steps is {m:.3} m, {:.2} x the expert's \
+                     {e:.3} m: {} the bar of {AFTER_D_RATIO_BAR} x.",
+                    m / e,
+                    if m / e <= AFTER_D_RATIO_BAR { "within" } else { "**not within**" }
+                )?;
+            }
+            if let Some((m, e)) = mag_and_expert(steps, s, &after_within) {
+                writeln!(
+                    w,
+                    "- After the first capture, MAG is within ε of the target in {s} at {steps} steps {:.0} % of \
+                     the time, {:.2} x the expert's {:.0} %: {} the bar of {WITHIN_RATIO_BAR} x.",
+                    100.0 * m,
+                    m / e,
+                    100.0 * e,
+                    if m / e >= WITHIN_RATIO_BAR { "within" } else { "**not within**" }
+                )?;
+            }
+        }
+    }
+    let paper_d = |o: &Outcome| paper(o, |p| p.mean_distance);
+    for (k, s) in r.scenes.iter().take(2).enumerate() {
+        if let Some((m, e)) = mag_and_expert(long, s, &paper_d) {
+            let theirs = paper::tracking(Algorithm::Mag, k, true).map_or(f64::NAN, |v| v[0]);
+            writeln!(
+                w,
+                "- Paper-style test, {s}, {long} steps: MAG's d is {m:.3} m, {:.2} x the expert's {e:.3} m ({} the \
+                 bar of {AFTER_D_RATIO_BAR} x); the paper's MAG: {theirs} m.",
+                m / e,
+                if m / e <= AFTER_D_RATIO_BAR { "within" } else { "**not within**" }
+            )?;
+        }
+    }
     if let Some(s3) = r.scenes.get(2) {
+        let cv = |o: &Outcome| o.test.collisions_per_2000_steps();
+        if let Some((m, e)) = mag_and_expert(long, s3, &cv) {
+            writeln!(
+                w,
+                "- Collision violations per 2000-step simulation in {s3}: MAG {m:.2} ({} the bar of {CV_BAR}; the \
+                 paper's MAG: 1), the expert {e:.2} ({}).",
+                if m <= CV_BAR { "within" } else { "**above**" },
+                if e == 0.0 { "none, as it should" } else { "**not none**" }
+            )?;
+        }
         let o = outcomes(r.cell(Algorithm::Mag, s3, long));
         if !o.is_empty() {
             let per: Vec<String> = o.iter().map(|o| o.test.tracking.collisions.to_string()).collect();
@@ -274,32 +336,41 @@ fn table1(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
     writeln!(
         w,
         "Returns of the training episodes (eq. 11): max, min, mean and variance over every episode of a run, \
-         then mean ± std over seeds. Expert: its test episodes cut as training cuts them.\n"
+         then mean ± std over seeds. Expert: its test episodes cut as training cuts them. Windowed: the mean \
+         return of the episodes that ended in each {:.0} env steps, the curve ML-Agents plots as its \
+         cumulative reward (the paper's Figure 4), in the last window and the best. Under eq. 11 no return \
+         exceeds 1: a capture in the first step scores +1 and ends the episode, every other step costs \
+         0.001; the paper's R_max above 1 (PPO 1.0264, MAG 1.0031) cannot be an episode's return of eq. 11, \
+         and its R_min of 0.81 for MAG means every training episode captured within about 190 steps, which \
+         only starts near the target allow (the paper-style rows of Tables 3 and 4).\n",
+        WINDOW_STEPS
     )?;
     for s in &r.scenes {
         writeln!(
             w,
-            "**{s}**\n\n| | R_max | R_min | R_ave | R_var | training capture rate |\n|---|---|---|---|---|---|"
+            "**{s}**\n\n| | R_max | R_min | R_ave | R_var | windowed, last | windowed, best | training capture rate |\n|---|---|---|---|---|---|---|---|"
         )?;
         for &a in &ALGORITHMS {
             let c = r.cell(a, s, long);
             let o = outcomes(c);
             writeln!(
                 w,
-                "| {}{} | {} | {} | {} | {} | {} |",
+                "| {}{} | {} | {} | {} | {} | {} | {} | {} |",
                 algorithm_label(a),
                 missing_note(c),
                 ms(&of(o, |o| o.reward.max), 4),
                 ms(&of(o, |o| o.reward.min), 4),
                 ms(&of(o, |o| o.reward.mean), 4),
                 ms(&of(o, |o| o.reward.var), 4),
+                ms(&of(o, |o| o.windowed.last), 4),
+                ms(&of(o, |o| o.windowed.best), 4),
                 ms(&of(o, |o| o.training_capture_rate), 3)
             )?;
         }
         let e = r.expert(s);
         writeln!(
             w,
-            "| Expert | {} | {} | {} | {} | - |\n",
+            "| Expert | {} | {} | {} | {} | - | - | - |\n",
             ms(&of(e, |o| o.reward.max), 4),
             ms(&of(e, |o| o.reward.min), 4),
             ms(&of(e, |o| o.reward.mean), 4),
@@ -371,7 +442,13 @@ fn tracking_table(
     writeln!(
         w,
         "d and Var_d (eqs. 13, 14) over all test steps; mean coordinates (m) of AUV (x_a, y_a) and target \
-         (x_g, y_g). Capture rate: fraction of test episodes in which the AUV came within the capture distance.\n"
+         (x_g, y_g). Capture rate: fraction of test episodes in which the AUV came within the capture distance. \
+         After capture: the same over the steps from each episode's first capture on, the tracking without \
+         the approach; steps to capture: mean over the episodes that captured; within ε: fraction of steps \
+         within the capture distance; CV per 2000 steps: obstacle contacts begun per 2000 test steps, the N of \
+         eq. 13. Paper-style: one continuous 2000-step simulation started {} m behind the target on its loop at \
+         its speed (`start = \"near\"`), as the paper's test, whose numbers follow the table.\n",
+        mag_actor::config::EpisodeConfig::default().near_distance
     )?;
     let scenes: Vec<&String> =
         if long { r.scenes.iter().collect() } else { r.scenes.iter().take(2).collect() };
@@ -383,7 +460,7 @@ fn tracking_table(
             head.join(" | "),
             "---|".repeat(head.len())
         )?;
-        let rows: [(&str, &Field); 7] = [
+        let rows: [(&str, &Field); 20] = [
             ("d (m)", &|o| o.test.tracking.mean_distance),
             ("Var_d", &|o| o.test.tracking.var_distance),
             ("x_a", &|o| o.test.tracking.mean_auv[0]),
@@ -391,6 +468,19 @@ fn tracking_table(
             ("x_g", &|o| o.test.tracking.mean_target[0]),
             ("y_g", &|o| o.test.tracking.mean_target[1]),
             ("capture rate", &|o| o.test.capture_rate),
+            ("within ε", &|o| o.test.tracking.within_epsilon),
+            ("CV per 2000 steps", &|o| o.test.collisions_per_2000_steps()),
+            ("steps to capture", &|o| o.test.steps_to_capture.as_ref().map_or(f64::NAN, |c| c.mean)),
+            ("d after capture (m)", &|o| after(o, |t| t.mean_distance)),
+            ("Var_d after capture", &|o| after(o, |t| t.var_distance)),
+            ("within ε after capture", &|o| after(o, |t| t.within_epsilon)),
+            ("paper-style d (m)", &|o| paper(o, |t| t.mean_distance)),
+            ("paper-style Var_d", &|o| paper(o, |t| t.var_distance)),
+            ("paper-style x_a", &|o| paper(o, |t| t.mean_auv[0])),
+            ("paper-style y_a", &|o| paper(o, |t| t.mean_auv[1])),
+            ("paper-style x_g", &|o| paper(o, |t| t.mean_target[0])),
+            ("paper-style y_g", &|o| paper(o, |t| t.mean_target[1])),
+            ("paper-style CV", &|o| paper(o, |t| f64::from(t.collisions))),
         ];
         for (name, f) in rows {
             let cells: Vec<String> =
@@ -427,6 +517,16 @@ fn tracking_table(
 
 /// One number of an outcome, for a table row.
 type Field = dyn Fn(&Outcome) -> f64;
+
+/// A number of the steps after the first capture (NaN without a capture).
+fn after(o: &Outcome, f: fn(&TrackingSummary) -> f64) -> f64 {
+    o.test.after_capture.as_ref().map_or(f64::NAN, f)
+}
+
+/// A number of the paper-style test (NaN for a summary without one).
+fn paper(o: &Outcome, f: fn(&TrackingSummary) -> f64) -> f64 {
+    o.paper_style.as_ref().map_or(f64::NAN, f)
+}
 
 /// Where the departures from the paper are written (once, with their reasons).
 const DEPARTURES: &str = "## Departures from the paper\n\n\

@@ -4,7 +4,7 @@
 use std::path::Path;
 
 use anyhow::Context;
-use mag_actor::eval::{Pooled, Trace};
+use mag_actor::eval::{Pooled, Trace, TrackingSummary};
 use mag_protocol::run_dir::{self, RunDir};
 use mag_protocol::stats::Spread;
 
@@ -28,7 +28,54 @@ pub struct Outcome {
     pub time_s: Option<f64>,
     /// (env steps, mean return of the recent training episodes).
     pub curve: Vec<(f64, f64)>,
+    /// The windowed mean return that ML-Agents plots (NaN for the expert).
+    pub windowed: Windowed,
+    /// The paper-style test: one 2000-step simulation started near the target (none in
+    /// summaries written before it existed).
+    pub paper_style: Option<TrackingSummary>,
     pub trace: Option<Trace>,
+}
+
+/// Env steps per window of [`Windowed`]: ML-Agents' `summary_freq` as its example configs set it.
+pub const WINDOW_STEPS: f64 = 10_000.0;
+
+/// The mean return of the training episodes that ended in each window of [`WINDOW_STEPS`] env
+/// steps, the curve ML-Agents plots as "Cumulative Reward" (the paper's Figure 4).
+#[derive(Debug, Clone, Copy)]
+pub struct Windowed {
+    /// Of the last window with a finished episode.
+    pub last: f64,
+    /// Of the best window.
+    pub best: f64,
+}
+
+impl Windowed {
+    const NONE: Windowed = Windowed { last: f64::NAN, best: f64::NAN };
+
+    /// From the rows of `metrics.csv`: (env steps, episodes finished in all, mean return of
+    /// the episodes finished since the row before).
+    fn of(rows: &[(f64, f64, f64)]) -> Self {
+        let mut windows: Vec<(f64, f64)> = Vec::new(); // (sum of returns, episodes) per window
+        let mut before = 0.0;
+        for &(steps, episodes, ret) in rows {
+            let new = episodes - before;
+            before = episodes;
+            if new <= 0.0 || !ret.is_finite() {
+                continue;
+            }
+            let k = ((steps - 1.0).max(0.0) / WINDOW_STEPS) as usize;
+            if windows.len() <= k {
+                windows.resize(k + 1, (0.0, 0.0));
+            }
+            windows[k].0 += ret * new;
+            windows[k].1 += new;
+        }
+        let means: Vec<f64> = windows.iter().filter(|w| w.1 > 0.0).map(|w| w.0 / w.1).collect();
+        match means.last() {
+            None => Self::NONE,
+            Some(&last) => Windowed { last, best: means.iter().copied().fold(f64::NEG_INFINITY, f64::max) },
+        }
+    }
 }
 
 /// The runs of one algorithm in one scene at one length, over seeds.
@@ -131,11 +178,14 @@ fn read_outcome(dir: &Path, seed: u64, trained: bool) -> anyhow::Result<Option<O
             training_capture_rate: f64::NAN,
             time_s: None,
             curve: Vec::new(),
+            windowed: Windowed::NONE,
+            paper_style: s.paper_style.map(|p| p.pooled.tracking),
             trace,
         }));
     }
     let s: RunSummary = run_dir::read_json(&path)?;
     let test = s.tracking().with_context(|| format!("{}: no tracking test", path.display()))?.pooled.clone();
+    let rows = read_metrics(&files.metrics())?;
     let t = s.training;
     Ok(Some(Outcome {
         seed,
@@ -145,13 +195,15 @@ fn read_outcome(dir: &Path, seed: u64, trained: bool) -> anyhow::Result<Option<O
         reward: t.training_reward,
         training_capture_rate: t.training_capture_rate,
         time_s: Some(t.wall_time_s),
-        curve: read_curve(&files.metrics())?,
+        curve: rows.iter().filter(|r| r.2.is_finite()).map(|r| (r.0, r.2)).collect(),
+        windowed: Windowed::of(&rows),
+        paper_style: s.paper_style.map(|p| p.pooled.tracking.clone()),
         trace,
     }))
 }
 
-/// (env_steps, episodic_return) of every row of a run's `metrics.csv` with a finished episode.
-fn read_curve(path: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
+/// (env_steps, episodes, episodic_return) of every row of a run's `metrics.csv`.
+fn read_metrics(path: &Path) -> anyhow::Result<Vec<(f64, f64, f64)>> {
     if !path.exists() {
         return Ok(Vec::new());
     }
@@ -160,8 +212,8 @@ fn read_curve(path: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
     let col = |name: &str| {
         header.iter().position(|h| h == name).with_context(|| format!("{}: no column {name}", path.display()))
     };
-    let (xs, ys) = (col("env_steps")?, col("episodic_return")?);
-    let mut curve = Vec::new();
+    let (xs, es, ys) = (col("env_steps")?, col("episodes")?, col("episodic_return")?);
+    let mut rows = Vec::new();
     for (i, row) in r.records().enumerate() {
         let row = row.with_context(|| format!("{} line {}", path.display(), i + 2))?;
         let get = |k: usize| -> anyhow::Result<f64> {
@@ -169,12 +221,9 @@ fn read_curve(path: &Path) -> anyhow::Result<Vec<(f64, f64)>> {
                 .and_then(|v| v.parse::<f64>().ok())
                 .with_context(|| format!("{} line {}: column {k} is not a number", path.display(), i + 2))
         };
-        let (x, y) = (get(xs)?, get(ys)?);
-        if y.is_finite() {
-            curve.push((x, y));
-        }
+        rows.push((get(xs)?, get(es)?, get(ys)?));
     }
-    Ok(curve)
+    Ok(rows)
 }
 
 /// The columns of `trace.csv`, which `mag eval --trace` extends.
@@ -226,6 +275,24 @@ fn read_trace(path: &Path) -> anyhow::Result<Option<Trace>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_windowed_return_weights_each_row_by_its_new_episodes() {
+        // Window 1 (steps 1..=10000): 2 episodes of mean 0.5, then 1 of -1 -> 0.0; window 2: a row
+        // without new episodes, then 3 of 0.25; window 3 holds nothing.
+        let rows = [
+            (4096.0, 2.0, 0.5),
+            (10_000.0, 3.0, -1.0),
+            (12_288.0, 3.0, f64::NAN),
+            (20_000.0, 6.0, 0.25),
+            (24_576.0, 6.0, f64::NAN),
+        ];
+        let w = Windowed::of(&rows);
+        assert_eq!((w.last, w.best), (0.25, 0.25));
+        let w = Windowed::of(&rows[..2]);
+        assert!(w.last.abs() < 1e-12 && w.best.abs() < 1e-12, "{w:?}");
+        assert!(Windowed::of(&[(2048.0, 0.0, f64::NAN)]).last.is_nan());
+    }
 
     #[test]
     fn traces_round_trip_and_a_damaged_line_is_named() {

@@ -25,7 +25,7 @@ use nix::unistd::Pid;
 use super::ledger::ReportCheck;
 use super::net;
 use crate::run_config::{Overrides, RunConfig};
-use crate::summary::{Evaluation, Restarts, RunSummary, RuntimeReport};
+use crate::summary::{Restarts, RunSummary, RuntimeReport};
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
@@ -434,8 +434,8 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     if a.eval_episodes > 0 && !interrupted && !a.sample_only {
         let snap = PolicySnapshot::load(&run_dir.policy())?;
         let seed = mag_protocol::seeds::evaluation(cfg.seed);
-        let report = crate::eval::final_evaluation(&scene, snap, a.eval_episodes, a.eval_steps, seed)?.0;
-        summary.evaluation = Some(Evaluation::Tracking(Box::new(report)));
+        let tests = crate::eval::final_evaluation(&scene, snap, a.eval_episodes, a.eval_steps, seed)?;
+        summary.set_tests(tests.tracking, tests.paper_style);
     }
     run_dir::write_json(&run_dir.summary(), &summary)?;
     eprintln!(
