@@ -47,7 +47,8 @@ fn same_seed_same_config_gives_a_bit_identical_trajectory() {
 
 #[test]
 fn starts_are_clear_far_from_the_target_and_at_rest() {
-    let cfg = scene("scene3");
+    let mut cfg = scene("scene3");
+    cfg.episode.start = Start::Far;
     let mut e = env(&cfg, Mode::Training);
     let mut obs = vec![0.0; AUV_OBS_DIM];
     for seed in 0..500 {
