@@ -446,9 +446,9 @@ fn tracking_table(
          After capture: the same over the steps from each episode's first capture on, the tracking without \
          the approach; steps to capture: mean over the episodes that captured; within ε: fraction of steps \
          within the capture distance; CV per 2000 steps: obstacle contacts begun per 2000 test steps, the N of \
-         eq. 13. Paper-style: one continuous 2000-step simulation started {} m behind the target on its loop at \
+         eq. 13. Paper-style: one continuous 2000-step simulation started {} behind the target on its loop at \
          its speed (`start = \"near\"`), as the paper's test, whose numbers follow the table.\n",
-        mag_actor::config::EpisodeConfig::default().near_distance
+        near_distances(r)
     )?;
     let scenes: Vec<&String> =
         if long { r.scenes.iter().collect() } else { r.scenes.iter().take(2).collect() };
@@ -517,6 +517,21 @@ fn tracking_table(
 
 /// One number of an outcome, for a table row.
 type Field = dyn Fn(&Outcome) -> f64;
+
+/// The scenes' `near_distance`: "3 m" when they share one, else per scene.
+fn near_distances(r: &Results) -> String {
+    let of = |given: &String| {
+        mag_actor::scene::Scene::load(given).ok().and_then(|s| s.auv().ok().map(|c| c.episode.near_distance))
+    };
+    let d: Vec<Option<f64>> = r.given.iter().map(of).collect();
+    let show = |d: &Option<f64>| d.map_or("?".into(), |d| format!("{d} m"));
+    if d.windows(2).all(|w| w[0] == w[1]) {
+        d.first().map_or("?".into(), show)
+    } else {
+        let each: Vec<String> = r.scenes.iter().zip(&d).map(|(s, d)| format!("{} in {s}", show(d))).collect();
+        each.join(", ")
+    }
+}
 
 /// A number of the steps after the first capture (NaN without a capture).
 fn after(o: &Outcome, f: fn(&TrackingSummary) -> f64) -> f64 {
