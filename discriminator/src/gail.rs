@@ -12,8 +12,12 @@
 //! discriminator is made, so that expert and policy samples are scaled alike. Policy actions
 //! are clipped to [-1, 1], the range the environment executes, before they are seen: otherwise
 //! the unclipped Gaussian samples would give the policy away.
+//!
+//! With `[gail.vail]` the logit is read through a variational bottleneck (VAIL); its noise
+//! is drawn from the discriminator's own seeded generator, and only then, so plain GAIL draws
+//! exactly what it drew before the bottleneck existed.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
@@ -36,9 +40,19 @@ use mag_protocol::expert::ExpertSet;
 /// ML-Agents' guard: D is scaled by (1 - EPS) inside the log, bounding the reward by -ln(EPS).
 const REWARD_EPS: f64 = 1e-7;
 
+/// The variational bottleneck (see [`crate::config::VailConfig`]).
+#[derive(Module, Debug)]
+pub struct Bottleneck {
+    /// The code's mean from the body's output; initialised small (gain 0.1, as ML-Agents).
+    pub mu: Linear,
+    /// The code's standard deviation per dimension, trained, at first 1.
+    pub sigma: Param<Tensor<1>>,
+}
+
 #[derive(Module, Debug)]
 pub struct DiscNet {
     pub body: Mlp,
+    pub bottleneck: Option<Bottleneck>,
     pub out: Linear,
 }
 
@@ -54,13 +68,44 @@ fn activation_grad(z: Tensor<2>, act: Activation) -> Tensor<2> {
     }
 }
 
+/// Logits and, with a bottleneck, the code means `[B, latent]` they were read from.
+struct Estimate {
+    logits: Tensor<2>,
+    mu: Option<Tensor<2>>,
+}
+
 impl DiscNet {
-    fn logits(&self, x: Tensor<2>, act: Activation) -> Tensor<2> {
-        self.out.forward(self.body.forward(x, act))
+    /// The logit read from `h`, the body's output: through the code's mean, or through a sample
+    /// of the code when `noise` (standard normal, `[B, latent]`) is given.
+    fn estimate(&self, h: Tensor<2>, noise: Option<Tensor<2>>) -> Estimate {
+        let Some(b) = &self.bottleneck else {
+            return Estimate { logits: self.out.forward(h), mu: None };
+        };
+        let mu = b.mu.forward(h);
+        let z = match noise {
+            Some(e) => {
+                let dims = e.dims();
+                mu.clone() + e * b.sigma.val().unsqueeze_dim::<2>(0).expand(dims)
+            }
+            None => mu.clone(),
+        };
+        Estimate { logits: self.out.forward(z), mu: Some(mu) }
     }
 
-    /// Logits `[B, 1]` and their gradient with respect to the input `[B, inputs]`.
-    fn logits_and_input_grad(&self, x: Tensor<2>, act: Activation) -> (Tensor<2>, Tensor<2>) {
+    /// Logits at the code's mean: what scoring uses.
+    fn logits(&self, x: Tensor<2>, act: Activation) -> Tensor<2> {
+        self.estimate(self.body.forward(x, act), None).logits
+    }
+
+    /// Logits (through a sampled code when `noise` is given), the code means, and the gradient
+    /// of the logits with respect to the input `[B, inputs]`; the code's noise is additive, so
+    /// the gradient is the same for every sample of it.
+    fn logits_and_input_grad(
+        &self,
+        x: Tensor<2>,
+        act: Activation,
+        noise: Option<Tensor<2>>,
+    ) -> (Estimate, Tensor<2>) {
         let mut pre = Vec::with_capacity(self.body.layers.len());
         let mut h = x;
         for l in &self.body.layers {
@@ -68,15 +113,18 @@ impl DiscNet {
             h = nets::activate(z.clone(), act);
             pre.push(z);
         }
-        let logits = self.out.forward(h);
-        let b = logits.dims()[0];
-        let w_out = self.out.weight.val(); // [H, 1]
+        let est = self.estimate(h, noise);
+        let b = est.logits.dims()[0];
+        let w_out = self.out.weight.val(); // [H or latent, 1]
         let width = w_out.dims()[0];
         let mut g = w_out.transpose().expand([b, width]);
+        if let Some(bn) = &self.bottleneck {
+            g = g.matmul(bn.mu.weight.val().transpose());
+        }
         for (l, z) in self.body.layers.iter().zip(pre).rev() {
             g = (g * activation_grad(z, act)).matmul(l.weight.val().transpose());
         }
-        (logits, g)
+        (est, g)
     }
 }
 
@@ -99,6 +147,9 @@ pub struct DiscStats {
     /// Mean reward the policy samples had before this pass.
     pub gail_reward_mean: f64,
     pub gradient_penalty: f64,
+    /// With the bottleneck: the KL term (nats) and its weight beta after the pass.
+    pub vail_kl: Option<f64>,
+    pub vail_beta: Option<f64>,
     pub steps: u32,
     pub nonfinite_skipped: u32,
 }
@@ -106,7 +157,7 @@ pub struct DiscStats {
 impl DiscStats {
     /// The statistics under their usual names, for metrics files and monitors.
     pub fn metrics(&self) -> Vec<(String, f64)> {
-        vec![
+        let mut m = vec![
             ("disc_loss".to_string(), self.disc_loss),
             ("disc_acc_expert".into(), self.disc_acc_expert),
             ("disc_acc_policy".into(), self.disc_acc_policy),
@@ -114,7 +165,11 @@ impl DiscStats {
             ("d_policy_mean".into(), self.d_policy_mean),
             ("gail_reward_mean".into(), self.gail_reward_mean),
             ("gradient_penalty".into(), self.gradient_penalty),
-        ]
+        ];
+        if let (Some(kl), Some(beta)) = (self.vail_kl, self.vail_beta) {
+            m.extend([("vail_kl".to_string(), kl), ("vail_beta".into(), beta)]);
+        }
+        m
     }
 }
 
@@ -134,6 +189,8 @@ pub struct DiscCounters {
 
 /// The checkpoint section holding [`DiscCounters::policy_steps`].
 const PROGRESS: &str = "progress";
+/// The checkpoint section holding the bottleneck's beta, present when it has one.
+const VAIL: &str = "vail";
 
 #[derive(Serialize, Deserialize)]
 struct DiscState {
@@ -158,6 +215,8 @@ pub struct Discriminator {
     expert: ExpertSet,
     counters: DiscCounters,
     rng: ChaCha8Rng,
+    /// The KL weight of the bottleneck (0 without one).
+    beta: f64,
 }
 
 /// r = -ln(1 - D (1 - eps)) for D = sigmoid(logit), computed without cancellation:
@@ -175,8 +234,13 @@ impl Discriminator {
         let inputs = od + if cfg.use_actions { ad } else { 0 };
         let (net, device) = nets::seeded(seed, |d| {
             let body = Mlp::new(inputs, &cfg.net, d);
-            let out = nets::linear(body.out_dim(), 1, cfg.net.init, 1.0, d);
-            nets::materialized(DiscNet { body, out })
+            let bottleneck = cfg.vail.as_ref().map(|v| Bottleneck {
+                mu: nets::linear(body.out_dim(), v.latent as usize, cfg.net.init, 0.1, d),
+                sigma: Param::from_tensor(Tensor::ones([v.latent as usize], d)),
+            });
+            let code = cfg.vail.as_ref().map_or(body.out_dim(), |v| v.latent as usize);
+            let out = nets::linear(code, 1, cfg.net.init, 1.0, d);
+            nets::materialized(DiscNet { body, bottleneck, out })
         });
         let mut normalizer = Normalizer::new(od, cfg.obs_clip, true);
         normalizer.update(&expert.obs);
@@ -192,6 +256,7 @@ impl Discriminator {
             rng: ChaCha8Rng::seed_from_u64(mag_protocol::seeds::discriminator_batches(seed)),
             obs_dim: od,
             act_dim: ad,
+            beta: cfg.vail.as_ref().map_or(0.0, |v| v.initial_beta),
             cfg,
         })
     }
@@ -265,6 +330,10 @@ impl Discriminator {
         Ok(Scored { rewards, version: self.counters.version })
     }
 
+    fn normals(&mut self, n: usize) -> Vec<f32> {
+        (0..n).map(|_| self.rng.sample::<f32, _>(rand_distr::StandardNormal)).collect()
+    }
+
     fn skip(&mut self, stats: &mut DiscStats) -> Result<(), LearnerError> {
         stats.nonfinite_skipped += 1;
         self.counters.nonfinite.skip(self.cfg.max_nonfinite)
@@ -289,7 +358,7 @@ impl Discriminator {
             self.cfg.epochs as usize * (n / bs)
         };
         let mut order: Vec<usize> = (0..n).collect();
-        let (mut sums, mut taken) = ([0.0f64; 6], 0u32);
+        let (mut sums, mut taken, mut kl_sum) = ([0.0f64; 6], 0u32, 0.0f64);
         for step in 0..steps {
             let per_epoch = n / bs;
             if step % per_epoch == 0 {
@@ -309,19 +378,42 @@ impl Discriminator {
                     a * e + (1.0 - a) * p
                 })
                 .collect();
+            // Codes are sampled while training, for the expert, the policy and the mixed inputs.
+            let latent = self.cfg.vail.as_ref().map(|v| v.latent as usize);
+            let mut noise = || latent.map(|l| matrix(self.normals(bs * l), bs, l, &self.device));
+            let (ne, np, nm) = (noise(), noise(), noise());
             let d = &self.device;
             let act = self.cfg.net.activation;
-            let le = self.net.logits(matrix(xe, bs, width, d), act);
-            let lp = self.net.logits(matrix(xp, bs, width, d), act);
+            let e = self.net.estimate(self.net.body.forward(matrix(xe, bs, width, d), act), ne);
+            let p = self.net.estimate(self.net.body.forward(matrix(xp, bs, width, d), act), np);
+            let (le, lp) = (e.logits, p.logits);
             // The penalty is on the gradient of D = sigmoid(logit), as ML-Agents has it.
-            let (lm, g) = self.net.logits_and_input_grad(matrix(mix, bs, width, d), act);
-            let s = activation::sigmoid(lm);
+            let (m, g) = self.net.logits_and_input_grad(matrix(mix, bs, width, d), act, nm);
+            let s = activation::sigmoid(m.logits);
             let g = g * (s.clone() * s.neg().add_scalar(1.0)).expand([bs, width]);
             let norm = g.powi_scalar(2).sum_dim(1).add_scalar(1e-12).sqrt();
             let penalty = norm.sub_scalar(1.0).powi_scalar(2).mean();
             let bce = activation::log_sigmoid(le.clone()).mean().neg()
                 - activation::log_sigmoid(lp.clone().neg()).mean();
-            let loss = bce.clone() + penalty.clone().mul_scalar(self.cfg.gradient_penalty);
+            let mut loss = bce.clone() + penalty.clone().mul_scalar(self.cfg.gradient_penalty);
+            let kl = match (&self.net.bottleneck, e.mu, p.mu) {
+                (Some(b), Some(me), Some(mp)) => {
+                    let var = b.sigma.val().powi_scalar(2);
+                    let per_dim = (var.clone() - var.log()).sub_scalar(1.0).unsqueeze_dim::<2>(0);
+                    let kl = ((me.powi_scalar(2) + mp.powi_scalar(2)).mul_scalar(0.5)
+                        + per_dim.expand([bs, latent.unwrap_or(0)]))
+                    .sum_dim(1)
+                    .mean();
+                    Some(kl)
+                }
+                _ => None,
+            };
+            let mut kl_v = None;
+            if let (Some(kl), Some(v)) = (kl, &self.cfg.vail) {
+                let value = f64::from(kl.clone().into_scalar::<f32>());
+                loss = loss + kl.sub_scalar(v.mutual_information).mul_scalar(self.beta);
+                kl_v = Some((value, v.mutual_information, v.beta_step));
+            }
             let loss_v = f64::from(loss.clone().into_scalar::<f32>());
             let grads = GradientsParams::from_grads(loss.backward(), &self.net);
             let gnorm = nets::grad_norm(&grads, &self.params);
@@ -331,6 +423,11 @@ impl Discriminator {
             }
             self.counters.nonfinite.good();
             self.net = self.optim.step(self.cfg.learning_rate, self.net.clone(), grads);
+            // Dual ascent on beta, after the step that used it (ML-Agents' order).
+            if let Some((kl, target, step)) = kl_v {
+                self.beta = (self.beta + step * (kl - target)).max(0.0);
+                kl_sum += kl;
+            }
             let (le, lp) = (values(le), values(lp));
             let frac =
                 |v: &[f32], f: fn(f32) -> bool| v.iter().filter(|x| f(**x)).count() as f64 / v.len() as f64;
@@ -362,6 +459,10 @@ impl Discriminator {
         stats.d_expert_mean = sums[3] / k;
         stats.d_policy_mean = sums[4] / k;
         stats.gradient_penalty = sums[5] / k;
+        if self.cfg.vail.is_some() {
+            stats.vail_kl = Some(kl_sum / k);
+            stats.vail_beta = Some(self.beta);
+        }
         stats.steps = taken;
         self.counters.version += 1;
         self.counters.policy_steps += n as u64;
@@ -400,7 +501,10 @@ impl Discriminator {
                 ("optimizer".into(), state::optimizer_bytes(&self.optim)?),
                 ("state".into(), state::encode(&st)),
                 (PROGRESS.into(), state::encode(&self.counters.policy_steps)),
-            ],
+            ]
+            .into_iter()
+            .chain(self.cfg.vail.is_some().then(|| (VAIL.into(), state::encode(&self.beta))))
+            .collect(),
         })
     }
 
@@ -413,6 +517,8 @@ impl Discriminator {
         state::same("action size", st.act_dim, expert.act_dim)?;
         state::same("discriminator network", format!("{:?}", saved.net), format!("{:?}", cfg.net))?;
         state::same("use_actions", saved.use_actions, cfg.use_actions)?;
+        let code = |c: &GailConfig| format!("{:?}", c.vail.as_ref().map(|v| v.latent));
+        state::same("variational bottleneck's code size", code(&saved), code(&cfg))?;
         let mut d = Self::new(cfg, expert, 0)?;
         d.net = state::load_module(d.net, ck.section("net")?)?;
         d.plain = d.net.valid();
@@ -424,6 +530,9 @@ impl Discriminator {
             d.counters.policy_steps = state::decode(bytes, PROGRESS)?;
         }
         d.rng = st.rng;
+        if d.cfg.vail.is_some() {
+            d.beta = state::decode(ck.section(VAIL)?, VAIL)?;
+        }
         Ok(d)
     }
 }
@@ -431,7 +540,7 @@ impl Discriminator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::GailConfig;
+    use crate::config::{GailConfig, VailConfig};
     use mag_learner::config::NetConfig;
 
     #[test]
@@ -448,10 +557,15 @@ mod tests {
 
     #[test]
     fn the_handwritten_input_gradient_matches_finite_differences() {
-        for act in [Activation::Tanh, Activation::Swish, Activation::Relu] {
+        let vail = [None, Some(VailConfig { latent: 5, ..VailConfig::default() })];
+        for (act, vail) in [Activation::Tanh, Activation::Swish, Activation::Relu]
+            .into_iter()
+            .flat_map(|a| vail.clone().map(|v| (a, v)))
+        {
             let cfg = GailConfig {
                 net: NetConfig { hidden: vec![8, 6], activation: act, ..NetConfig::default() },
                 use_actions: true,
+                vail: vail.clone(),
                 ..GailConfig::default()
             };
             let expert = ExpertSet {
@@ -464,7 +578,7 @@ mod tests {
             let plain = d.net.valid();
             let dev = Device::flex();
             let x = vec![0.3f32, -0.7, 1.1, 0.2];
-            let (_, g) = plain.logits_and_input_grad(matrix(x.clone(), 1, 4, &dev), act);
+            let (_, g) = plain.logits_and_input_grad(matrix(x.clone(), 1, 4, &dev), act, None);
             let g = values(g);
             for i in 0..4 {
                 let h = 1e-3;
@@ -474,7 +588,7 @@ mod tests {
                     values(plain.logits(matrix(y, 1, 4, &dev), act))[0]
                 };
                 let fd = (at(h) - at(-h)) / (2.0 * h);
-                assert!((fd - g[i]).abs() < 2e-3, "{act:?} input {i}: {fd} vs {}", g[i]);
+                assert!((fd - g[i]).abs() < 2e-3, "{act:?} {vail:?} input {i}: {fd} vs {}", g[i]);
             }
         }
     }

@@ -6,7 +6,7 @@ use mag_actor::env::Env;
 use mag_actor::expert::Expert;
 use mag_actor::rollout::{Recording, record};
 use mag_actor::scene::Scene;
-use mag_discriminator::config::GailConfig;
+use mag_discriminator::config::{GailConfig, VailConfig};
 use mag_discriminator::gail::Discriminator;
 use mag_protocol::expert::ExpertSet;
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
@@ -119,12 +119,74 @@ fn a_checkpoint_restores_the_discriminator_exactly() {
     let (eobs, eact) = random_policy_samples(&scene, 512, 1);
     let set = ExpertSet { obs_dim: AUV_OBS_DIM, act_dim: AUV_ACT_DIM, obs: eobs, actions: eact };
     let (obs, act) = random_policy_samples(&scene, 256, 2);
-    let mut d = Discriminator::new(GailConfig::default(), set.clone(), 4).unwrap();
-    d.train(&obs, &act).unwrap();
-    let ck = d.checkpoint().unwrap();
-    let mut back = Discriminator::resume(GailConfig::default(), set, &ck).unwrap();
-    assert_eq!(back.counters(), d.counters());
-    d.train(&obs, &act).unwrap();
-    back.train(&obs, &act).unwrap();
-    assert_eq!(back.score(&obs, &act).unwrap(), d.score(&obs, &act).unwrap());
+    let vail = GailConfig {
+        vail: Some(VailConfig { initial_beta: 0.3, ..VailConfig::default() }),
+        ..GailConfig::default()
+    };
+    for cfg in [GailConfig::default(), vail] {
+        let mut d = Discriminator::new(cfg.clone(), set.clone(), 4).unwrap();
+        d.train(&obs, &act).unwrap();
+        let ck = d.checkpoint().unwrap();
+        let mut back = Discriminator::resume(cfg.clone(), set.clone(), &ck).unwrap();
+        assert_eq!(back.counters(), d.counters());
+        let (a, b) = (d.train(&obs, &act).unwrap(), back.train(&obs, &act).unwrap());
+        assert_eq!(a, b, "{:?}", cfg.vail);
+        assert_eq!(back.score(&obs, &act).unwrap(), d.score(&obs, &act).unwrap());
+        // A bottleneck cannot be added to, or dropped from, a discriminator trained without it.
+        let other =
+            GailConfig { vail: if cfg.vail.is_some() { None } else { Some(VailConfig::default()) }, ..cfg };
+        let e = Discriminator::resume(other, set.clone(), &ck).err().expect("refused").to_string();
+        assert!(e.contains("bottleneck"), "{e}");
+    }
+}
+
+/// One pool of scene-1 expert steps and random-policy steps split for training and judging.
+fn expert_and_random_pools() -> (ExpertSet, (Vec<f32>, Vec<f32>), (Vec<f32>, Vec<f32>)) {
+    let scene = Scene::load("scene1").unwrap();
+    let cfg = scene.auv().unwrap();
+    let demos = record(
+        cfg,
+        scene.config_hash(),
+        &mut Expert::new(cfg),
+        Recording { episodes: 10, seed: 1, mode: Mode::Training, noise: 0.0 },
+    )
+    .unwrap();
+    let mut set =
+        ExpertSet { obs_dim: AUV_OBS_DIM, act_dim: AUV_ACT_DIM, obs: Vec::new(), actions: Vec::new() };
+    set.add(std::path::Path::new("memory"), &demos, scene.config_hash()).unwrap();
+    let (obs, act) = random_policy_samples(&scene, 8192, 5);
+    let split = 6144;
+    let train = (obs[..split * AUV_OBS_DIM].to_vec(), act[..split * AUV_ACT_DIM].to_vec());
+    let judge = (obs[split * AUV_OBS_DIM..].to_vec(), act[split * AUV_ACT_DIM..].to_vec());
+    (set, train, judge)
+}
+
+#[test]
+fn the_variational_bottleneck_holds_its_kl_down_and_still_tells_expert_from_random() {
+    let (set, (obs, act), (obs2, act2)) = expert_and_random_pools();
+    // Without pressure (beta fixed at 0) the code spreads as far as the classifier likes; the
+    // dual step (here larger than ML-Agents' 5e-4, to act within 500 Adam steps) reins it in.
+    let run = |beta_step: f64| {
+        let vail = VailConfig { beta_step, ..VailConfig::default() };
+        let gail = GailConfig { steps_per_batch: 100, vail: Some(vail), ..GailConfig::default() };
+        let mut d = Discriminator::new(gail, set.clone(), 1).unwrap();
+        let mut last = None;
+        for _ in 0..5 {
+            last = Some(d.train(&obs, &act).unwrap());
+        }
+        (last.unwrap(), d.accuracy(&obs2, &act2).unwrap())
+    };
+    let (free, _) = run(0.0);
+    let (held, (acc_e, acc_p)) = run(0.02);
+    let (kl_free, kl_held) = (free.vail_kl.unwrap(), held.vail_kl.unwrap());
+    eprintln!(
+        "KL free {kl_free:.3}, held {kl_held:.3} (beta {:?}); accuracy {acc_e:.3} / {acc_p:.3}",
+        held.vail_beta
+    );
+    assert_eq!(free.vail_beta, Some(0.0));
+    assert!(held.vail_beta.unwrap() > 0.0, "{held:?}");
+    assert!(kl_held < kl_free, "KL held {kl_held} vs free {kl_free}");
+    assert!((acc_e + acc_p) / 2.0 > 0.85, "accuracy expert {acc_e}, policy {acc_p}");
+    let names: Vec<String> = held.metrics().into_iter().map(|(n, _)| n).collect();
+    assert!(names.contains(&"vail_kl".to_string()) && names.contains(&"vail_beta".to_string()));
 }
