@@ -8,6 +8,7 @@ use mag_actor::rollout::{Recording, record};
 use mag_actor::scene::Scene;
 
 use crate::run_config::DemoMode;
+use mag_actor::config::Start;
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
@@ -25,6 +26,10 @@ pub struct DemoArgs {
     /// file keeps the expert's own actions, so it also shows how the expert recovers.
     #[arg(long, default_value_t = 0.0)]
     noise: f32,
+    /// Start distribution of the episodes instead of the scene's `[episode] start` (`far`,
+    /// `near`, `mixed`).
+    #[arg(long)]
+    start: Option<Start>,
     /// Run seed.
     #[arg(long, default_value_t = 7)]
     seed: u64,
@@ -45,7 +50,13 @@ pub fn run(a: DemoArgs) -> anyhow::Result<()> {
         cfg,
         scene.config_hash(),
         policy.as_mut(),
-        Recording { episodes: a.episodes, seed: a.seed, mode: a.mode.env_mode(cfg), noise: a.noise },
+        Recording {
+            episodes: a.episodes,
+            seed: a.seed,
+            mode: a.mode.env_mode(cfg),
+            noise: a.noise,
+            start: a.start,
+        },
     )
     .with_context(|| format!("recording demonstrations in scene '{}'", cfg.name))?;
     demos.write(&a.out)?;
@@ -81,8 +92,8 @@ pub fn expert_set(
     Ok(mag_protocol::expert::ExpertSet::load(&paths, od, ad, scene.config_hash())?)
 }
 
-/// Records the run's `demo_episodes` expert episodes (`demo_mode`, `demo_noise`, seeded from
-/// the run seed) into `path`, written whole or not at all.
+/// Records the run's `demo_episodes` expert episodes (`demo_mode`, `demo_noise`, `demo_start`,
+/// seeded from the run seed) into `path`, written whole or not at all.
 pub fn record_demonstrations(
     cfg: &crate::run_config::RunConfig,
     scene: &Scene,
@@ -95,6 +106,7 @@ pub fn record_demonstrations(
         seed: mag_protocol::seeds::demonstrations(cfg.seed),
         mode: cfg.demo_mode.env_mode(sc),
         noise: cfg.demo_noise,
+        start: cfg.demo_start,
     };
     let demos = record(sc, scene.config_hash(), &mut expert, rec)?;
     demos.write(path)?;

@@ -94,6 +94,10 @@ pub struct RunConfig {
     /// recorded action stays the expert's; see `mag demo --noise`). Default 0.
     #[serde(default)]
     pub demo_noise: f32,
+    /// Where the recorded expert episodes start (`far`, `near`, `mixed`) instead of the scene's
+    /// `[episode] start`, which the training episodes keep. Default: the scene's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub demo_start: Option<mag_actor::config::Start>,
     /// PPO hyperparameters (`ppo`, `gail`, `mag`); `max_steps` 0 means the run's `steps`.
     #[serde(default)]
     pub ppo: PpoConfig,
@@ -254,5 +258,9 @@ mod tests {
         assert!(format!("{e:#}").contains("ppo.gamma") && format!("{e:#}").contains("t.toml"), "{e:#}");
         let e = RunConfig::parse("algorithm = \"dqn\"\n", "t.toml").unwrap_err();
         assert!(format!("{e:#}").contains("dqn"), "{e:#}");
+        let e = RunConfig::parse("algorithm = \"mag\"\ndemo_start = \"sideways\"\n", "t.toml").unwrap_err();
+        assert!(format!("{e:#}").contains("sideways"), "{e:#}");
+        let near = RunConfig::parse("algorithm = \"mag\"\ndemo_start = \"near\"\n", "t.toml").unwrap();
+        assert_eq!(near.demo_start, Some(mag_actor::config::Start::Near));
     }
 }

@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
 use crate::auv_env::{AuvEnv, AuvModel, Mode};
-use crate::config::SceneConfig;
+use crate::config::{SceneConfig, Start};
 use crate::env::{Env, EnvError, episode_seed};
 use crate::policy::Policy;
 
@@ -36,6 +36,8 @@ pub struct Recording {
     /// a cloned policy needs once its own errors take it there (DART, Laskey et al. 2017). 0 for
     /// none.
     pub noise: f32,
+    /// Where the episodes start instead of the scene's `[episode] start`; `None` keeps it.
+    pub start: Option<Start>,
 }
 
 /// Records episodes of `policy`. Each step stores the observation the action was taken in and
@@ -46,13 +48,17 @@ pub fn record(
     policy: &mut dyn Policy,
     rec: Recording,
 ) -> Result<Demonstrations, RecordError> {
-    let Recording { episodes, seed, mode, noise } = rec;
+    let Recording { episodes, seed, mode, noise, start } = rec;
     if !(noise.is_finite() && noise >= 0.0) {
         return Err(RecordError::BadNoise(noise));
     }
     let normal = Normal::new(0.0f32, noise).map_err(|_| RecordError::BadNoise(noise))?;
     let mut rng = ChaCha8Rng::seed_from_u64(mag_protocol::seeds::demonstration_noise(seed));
-    let mut env = AuvEnv::new(AuvModel::new(scene), mode);
+    let mut started = scene.clone();
+    if let Some(start) = start {
+        started.episode.start = start;
+    }
+    let mut env = AuvEnv::new(AuvModel::new(&started), mode);
     let mut demos = Demonstrations::new(DemoHeader {
         obs_dim: AUV_OBS_DIM,
         act_dim: AUV_ACT_DIM,

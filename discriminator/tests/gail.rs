@@ -40,7 +40,7 @@ fn expert_against_random_policy_is_told_apart_above_90_percent_within_500_steps(
         cfg,
         scene.config_hash(),
         &mut expert,
-        Recording { episodes: 10, seed: 1, mode: Mode::Training, noise: 0.0 },
+        Recording { episodes: 10, seed: 1, mode: Mode::Training, noise: 0.0, start: None },
     )
     .unwrap();
     let mut set =
@@ -94,7 +94,7 @@ fn demonstrations_of_another_scene_or_shape_are_refused_with_the_file_named() {
         cfg2,
         scene2.config_hash(),
         &mut expert,
-        Recording { episodes: 1, seed: 1, mode: Mode::Training, noise: 0.0 },
+        Recording { episodes: 1, seed: 1, mode: Mode::Training, noise: 0.0, start: None },
     )
     .unwrap();
     let path = dir.join("scene2.magdemo");
@@ -140,15 +140,18 @@ fn a_checkpoint_restores_the_discriminator_exactly() {
     }
 }
 
+/// Observations and actions of a run of steps.
+type Steps = (Vec<f32>, Vec<f32>);
+
 /// One pool of scene-1 expert steps and random-policy steps split for training and judging.
-fn expert_and_random_pools() -> (ExpertSet, (Vec<f32>, Vec<f32>), (Vec<f32>, Vec<f32>)) {
+fn expert_and_random_pools() -> (ExpertSet, Steps, Steps) {
     let scene = Scene::load("scene1").unwrap();
     let cfg = scene.auv().unwrap();
     let demos = record(
         cfg,
         scene.config_hash(),
         &mut Expert::new(cfg),
-        Recording { episodes: 10, seed: 1, mode: Mode::Training, noise: 0.0 },
+        Recording { episodes: 10, seed: 1, mode: Mode::Training, noise: 0.0, start: None },
     )
     .unwrap();
     let mut set =

@@ -176,8 +176,8 @@ pub fn plan(suite: Suite, scenes: &[(String, String)], seeds: u64) -> anyhow::Re
         for b in specs.iter().filter(|b| b.uses_demos() && b.scene == a.scene && b.seed == a.seed) {
             let (x, y) = (&a.cfg, &b.cfg);
             anyhow::ensure!(
-                (x.demo_episodes, x.demo_mode, x.demo_noise.to_bits())
-                    == (y.demo_episodes, y.demo_mode, y.demo_noise.to_bits()),
+                (x.demo_episodes, x.demo_mode, x.demo_noise.to_bits(), x.demo_start)
+                    == (y.demo_episodes, y.demo_mode, y.demo_noise.to_bits(), y.demo_start),
                 "the shipped configs of {} and {} record demonstrations differently, so their runs cannot share them",
                 algorithm_name(a.algorithm),
                 algorithm_name(b.algorithm)
