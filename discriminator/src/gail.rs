@@ -396,23 +396,17 @@ impl Discriminator {
             let bce = activation::log_sigmoid(le.clone()).mean().neg()
                 - activation::log_sigmoid(lp.clone().neg()).mean();
             let mut loss = bce.clone() + penalty.clone().mul_scalar(self.cfg.gradient_penalty);
-            let kl = match (&self.net.bottleneck, e.mu, p.mu) {
-                (Some(b), Some(me), Some(mp)) => {
-                    let var = b.sigma.val().powi_scalar(2);
-                    let per_dim = (var.clone() - var.log()).sub_scalar(1.0).unsqueeze_dim::<2>(0);
-                    let kl = ((me.powi_scalar(2) + mp.powi_scalar(2)).mul_scalar(0.5)
-                        + per_dim.expand([bs, latent.unwrap_or(0)]))
-                    .sum_dim(1)
-                    .mean();
-                    Some(kl)
-                }
-                _ => None,
-            };
+            // KL of the expert's and the policy's codes from N(0, I), summed per pair (ML-Agents).
             let mut kl_v = None;
-            if let (Some(kl), Some(v)) = (kl, &self.cfg.vail) {
-                let value = f64::from(kl.clone().into_scalar::<f32>());
+            if let (Some(b), Some(v), Some(me), Some(mp)) = (&self.net.bottleneck, &self.cfg.vail, e.mu, p.mu)
+            {
+                let dims = me.dims();
+                let var = b.sigma.val().powi_scalar(2);
+                let per_dim = (var.clone() - var.log()).sub_scalar(1.0).unsqueeze_dim::<2>(0).expand(dims);
+                let kl =
+                    ((me.powi_scalar(2) + mp.powi_scalar(2)).mul_scalar(0.5) + per_dim).sum_dim(1).mean();
+                kl_v = Some((f64::from(kl.clone().into_scalar::<f32>()), v.mutual_information, v.beta_step));
                 loss = loss + kl.sub_scalar(v.mutual_information).mul_scalar(self.beta);
-                kl_v = Some((value, v.mutual_information, v.beta_step));
             }
             let loss_v = f64::from(loss.clone().into_scalar::<f32>());
             let grads = GradientsParams::from_grads(loss.backward(), &self.net);
