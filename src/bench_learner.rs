@@ -9,6 +9,7 @@ use mag_learner::config::{NetConfig, PpoConfig, SacConfig};
 use mag_learner::ppo::{Ppo, Signal};
 use mag_learner::sac::Sac;
 use mag_learner::segment::Segment;
+use mag_learner::swish;
 use mag_protocol::expert::ExpertSet;
 use mag_protocol::message::TRUNCATED;
 use mag_protocol::snapshot::Activation;
@@ -45,6 +46,13 @@ fn peak_rss_mb() -> Option<f64> {
 
 pub fn run(repeats: usize) -> anyhow::Result<()> {
     anyhow::ensure!(repeats > 0, "--repeats must be at least 1");
+    // The swish kernel against burn's silu, alternated in one process so that the ratio is
+    // measured under the same load.
+    let (mut ours, mut burns) = (Vec::new(), Vec::new());
+    for _ in 0..repeats {
+        burns.push(swish::pass_seconds(swish::Kernel::Burn, 500));
+        ours.push(swish::pass_seconds(swish::Kernel::Mag, 500));
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let net = NetConfig { hidden: vec![128, 128], activation: Activation::Swish, ..NetConfig::default() };
     // The KL bound is off so that every update does all its epochs x 32 minibatches.
@@ -124,6 +132,21 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
     }
     println!("bench learner: burn 0.22.1 Flex, one thread, {repeats} repeats, medians");
     let mut t = crate::table::new(&["measure", "median", "unit", "target"]);
+    let (ours, burns) = (median(ours), median(burns));
+    for (what, v) in [("burn's silu", burns), ("mag's swish kernel", ours)] {
+        t.add_row(vec![
+            format!("swish forward + backward, [64, 128] inner node, {what}"),
+            format!("{:.1}", v * 1e6),
+            "us".into(),
+            String::new(),
+        ]);
+    }
+    t.add_row(vec![
+        "swish kernel / burn's silu, same run".to_string(),
+        format!("{:.2}", ours / burns),
+        "x".into(),
+        "< 1".into(),
+    ]);
     // Targets of the learner-speed issue: 0.40 s for 20 passes, the 3-pass update in proportion.
     for ((times, epochs), target) in ppo_times.into_iter().zip(pass_counts).zip(["<= 0.06", "<= 0.40"]) {
         t.add_row(vec![

@@ -18,4 +18,5 @@ pub mod sac;
 pub mod segment;
 pub mod service;
 pub mod state;
+pub mod swish;
 pub mod trainer;

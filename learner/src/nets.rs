@@ -98,7 +98,7 @@ pub fn activate(x: Tensor<2>, act: Activation) -> Tensor<2> {
     match act {
         Activation::Tanh => x.tanh(),
         Activation::Relu => activation::relu(x),
-        Activation::Swish => activation::silu(x),
+        Activation::Swish => crate::swish::swish(x),
     }
 }
 

@@ -242,3 +242,57 @@ fn behavioural_cloning_without_demonstrations_is_an_error() {
     let e = ppo.set_demonstrations(vec![0.0; 3 * OD], vec![0.0; 2 * AD]).unwrap_err();
     assert!(e.to_string().contains("demonstration actions"), "{e}");
 }
+
+/// What the reference update (before the activations had a kernel of their own: burn's
+/// `silu`, whose sigmoid is recomputed in the backward pass) gave on this fixed buffer:
+/// policy means at eight observations, then the policy and value losses.
+const REFERENCE_UPDATE: [f32; 18] = [
+    -0.372334,
+    -0.064429015,
+    0.1022068,
+    -0.046348356,
+    -0.2045226,
+    -0.043765675,
+    -0.3318314,
+    -0.0670986,
+    0.14562747,
+    -0.051016804,
+    -0.021337435,
+    -0.023472197,
+    -0.289909,
+    -0.068589896,
+    0.18837081,
+    -0.08906254,
+    -0.006689743,
+    16.285234,
+];
+
+#[test]
+fn a_ten_pass_update_matches_the_reference_update_within_1e_5() {
+    let net = NetConfig { hidden: vec![64, 64], activation: Activation::Swish, ..NetConfig::default() };
+    let cfg = PpoConfig {
+        buffer_size: 512,
+        batch_size: 64,
+        epochs: 10,
+        kl_delta: 0.0,
+        max_steps: 10_000,
+        policy: net.clone(),
+        critic: net,
+        ..PpoConfig::default()
+    };
+    let two =
+        vec![extrinsic()[0].clone(), Signal { name: "gail".into(), gamma: 0.99, bootstrap_terminals: true }];
+    let mut rng = ChaCha8Rng::seed_from_u64(21);
+    let mut ppo = Ppo::new(cfg, OD, AD, two, 5).unwrap();
+    let mut s = random_segment(&mut rng, 512);
+    let gail: Vec<f32> = (0..512).map(|t| (t % 11) as f32 * 0.07).collect();
+    s.add_signal(&gail);
+    let st = ppo.update(&[s]).unwrap();
+    assert_eq!(st.minibatches, 80);
+    let obs: Vec<f32> = (0..8 * OD).map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.8 + 3.0).collect();
+    let mut got = ppo.mean_actions(&obs);
+    got.extend([st.policy_loss as f32, st.value_loss as f32]);
+    for (i, (g, r)) in got.iter().zip(REFERENCE_UPDATE).enumerate() {
+        assert!((g - r).abs() <= 1e-5 * r.abs().max(1.0), "value {i}: {g} against the reference {r}");
+    }
+}

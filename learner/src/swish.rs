@@ -1,0 +1,148 @@
+//! The swish activation x * sigmoid(x) (ML-Agents' default) as one pass over the values.
+//!
+//! burn's `silu` is a sigmoid node and a product: Flex evaluates the sigmoid with the scalar
+//! libm `expf`, and the autodiff graph recomputes it in the backward pass, so a PPO update spent
+//! about a third of its time in `expf` (the issue on learner speed has the profile). Here the value
+//! and the derivative are computed together, by an exp written so that the loop vectorises, and
+//! the graph holds the linear stand-in `x * d + c` with the constants `d = swish'(x)` and
+//! `c = swish(x) - x * d`: its value is swish(x) and its gradient is swish'(x), which is all a
+//! first-order backward pass asks of it. (The discriminator's gradient penalty differentiates the
+//! activation's derivative too; it builds that from burn's own ops, `activation_grad` there.)
+
+use burn::prelude::*;
+
+use crate::nets::{matrix, values};
+
+const LOG2_E: f32 = std::f32::consts::LOG2_E;
+/// ln 2 split so that `n * LN2_HI` is exact for the |n| <= 126 used here (Cody and Waite).
+const LN2_HI: f32 = 0.693_145_75;
+const LN2_LO: f32 = 1.428_606_8e-6;
+/// 1.5 * 2^23: adding and subtracting it rounds an f32 of magnitude below 2^22 to an integer.
+const ROUND: f32 = 12_582_912.0;
+
+/// exp(x) for x <= 0 within a few ulp, branch-free and in plain float and integer arithmetic
+/// (no saturating casts, no NaN-aware min) so that a loop over it vectorises. Below -87 it
+/// returns about exp(-87) (1.6e-38) instead of denormals, and so for NaN, which swish carries
+/// on through its factor x.
+#[inline(always)]
+fn exp_non_positive(x: f32) -> f32 {
+    let x = if x > -87.0 { x } else { -87.0 };
+    // t holds round(x / ln 2) in its low mantissa bits.
+    let t = x * LOG2_E + ROUND;
+    let n = t - ROUND;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    // Taylor series of exp on |r| <= ln(2)/2 to degree 7: truncation error below 1e-8.
+    let p = 1.0
+        + r * (1.0
+            + r * (0.5
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0 + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    let k = (t.to_bits() as i32).wrapping_sub(ROUND.to_bits() as i32);
+    f32::from_bits((k.wrapping_add(127) << 23) as u32) * p
+}
+
+/// sigmoid(x) without overflow: from e = exp(-|x|), 1 / (1 + e) above zero and e / (1 + e) below.
+#[inline(always)]
+fn sigmoid(x: f32) -> f32 {
+    let e = exp_non_positive(if x < 0.0 { x } else { -x });
+    let s = 1.0 / (1.0 + e);
+    if x < 0.0 { e * s } else { s }
+}
+
+/// Swish of `x`, differentiable once.
+pub fn swish(x: Tensor<2>) -> Tensor<2> {
+    let [rows, cols] = x.dims();
+    let device = x.device();
+    let xs = values(x.clone());
+    if !x.is_tracked() {
+        let y = xs.iter().map(|&v| v * sigmoid(v)).collect();
+        return matrix(y, rows, cols, &device);
+    }
+    let (mut d, mut c) = (vec![0.0f32; xs.len()], vec![0.0f32; xs.len()]);
+    for ((&v, d), c) in xs.iter().zip(&mut d).zip(&mut c) {
+        let s = sigmoid(v);
+        let slope = s + v * s * (1.0 - s);
+        *d = slope;
+        *c = v * s - v * slope;
+    }
+    x * matrix(d, rows, cols, &device) + matrix(c, rows, cols, &device)
+}
+
+/// The implementations [`pass_seconds`] times.
+#[derive(Debug, Clone, Copy)]
+pub enum Kernel {
+    /// burn's `silu`.
+    Burn,
+    /// [`swish`].
+    Mag,
+}
+
+/// Seconds per forward and backward pass of swish on one hidden layer's pre-activation of a
+/// minibatch, `[64, 128]`, an inner node of an autodiff graph, over `passes` passes
+/// (`mag bench learner`).
+pub fn pass_seconds(kernel: Kernel, passes: u32) -> f64 {
+    let device = Device::flex().autodiff();
+    let xs: Vec<f32> = (0..64 * 128).map(|i| ((i * 31 % 97) as f32 - 48.0) * 0.08).collect();
+    let leaf = matrix(xs, 64, 128, &device).require_grad();
+    let t0 = std::time::Instant::now();
+    for _ in 0..passes {
+        let x = leaf.clone().mul_scalar(1.0);
+        let y = match kernel {
+            Kernel::Burn => burn::tensor::activation::silu(x),
+            Kernel::Mag => swish(x),
+        };
+        let grads = y.sum().backward();
+        std::hint::black_box(leaf.grad(&grads));
+    }
+    t0.elapsed().as_secs_f64() / f64::from(passes.max(1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::activation;
+
+    #[test]
+    fn the_vectorised_exp_and_sigmoid_agree_with_libm_to_a_few_ulp() {
+        let mut worst_exp = 0.0f32;
+        let mut worst_sig = 0.0f32;
+        for i in 0..=200_000 {
+            let x = -87.0 + 87.0 * i as f32 / 200_000.0;
+            worst_exp = worst_exp.max((exp_non_positive(x) - x.exp()).abs() / x.exp());
+            for x in [x * 0.25, -x * 0.25] {
+                let exact = 1.0 / (1.0 + (-f64::from(x)).exp());
+                worst_sig = worst_sig.max(((f64::from(sigmoid(x)) - exact).abs() / exact) as f32);
+            }
+        }
+        assert!(worst_exp < 5e-7, "exp relative error {worst_exp}");
+        assert!(worst_sig < 5e-7, "sigmoid relative error {worst_sig}");
+        assert_eq!(sigmoid(200.0), 1.0);
+        assert!(sigmoid(-200.0) < 1e-37);
+    }
+
+    #[test]
+    fn swish_and_its_gradient_match_burns_silu() {
+        let device = Device::flex().autodiff();
+        let xs: Vec<f32> = (0..64 * 8).map(|i| (i as f32 - 256.0) * 0.07).collect();
+        let weights: Vec<f32> = (0..64 * 8).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect();
+        let run = |f: &dyn Fn(Tensor<2>) -> Tensor<2>| {
+            let x = matrix(xs.clone(), 64, 8, &device).require_grad();
+            let w = matrix(weights.clone(), 64, 8, &device);
+            // Through an inner node of the graph, as in a network, not only from a leaf.
+            let y = f(x.clone().mul_scalar(0.5));
+            let grads = (y.clone() * w).sum().backward();
+            (values(y), values(x.grad(&grads).expect("x has a gradient")))
+        };
+        let (y, g) = run(&swish);
+        let (y_ref, g_ref) = run(&|x| activation::silu(x));
+        let worst = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst(&y, &y_ref) < 2e-6, "value {}", worst(&y, &y_ref));
+        assert!(worst(&g, &g_ref) < 2e-6, "gradient {}", worst(&g, &g_ref));
+        // The stand-in x * d + c rounds differently from x * s by an ulp or so.
+        let half: Vec<f32> = xs.iter().map(|v| v * 0.5).collect();
+        let plain = values(swish(matrix(half, 64, 8, &device.clone().inner())));
+        assert!(worst(&plain, &y) < 2e-6, "untracked against tracked {}", worst(&plain, &y));
+        let nan = values(swish(matrix(vec![f32::NAN, 1.0], 1, 2, &device)));
+        assert!(nan[0].is_nan() && (nan[1] - 0.731_058_6).abs() < 1e-6, "{nan:?}");
+    }
+}
