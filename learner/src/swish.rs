@@ -54,18 +54,60 @@ pub fn swish(x: Tensor<2>) -> Tensor<2> {
     let [rows, cols] = x.dims();
     let device = x.device();
     let xs = values(x.clone());
-    if !x.is_tracked() {
-        let y = xs.iter().map(|&v| v * sigmoid(v)).collect();
-        return matrix(y, rows, cols, &device);
-    }
     let (mut d, mut c) = (vec![0.0f32; xs.len()], vec![0.0f32; xs.len()]);
-    for ((&v, d), c) in xs.iter().zip(&mut d).zip(&mut c) {
-        let s = sigmoid(v);
-        let slope = s + v * s * (1.0 - s);
-        *d = slope;
-        *c = v * s - v * slope;
+    if !x.is_tracked() {
+        values_into(&xs, &mut d);
+        return matrix(d, rows, cols, &device);
     }
+    slopes_into(&xs, &mut d, &mut c);
     x * matrix(d, rows, cols, &device) + matrix(c, rows, cols, &device)
+}
+
+/// `y = swish(x)`, 8 lanes wide where the CPU has AVX2 (the same IEEE operations either way, so
+/// the same bits: Rust never fuses a multiply and an add on its own).
+fn values_into(xs: &[f32], y: &mut [f32]) {
+    #[inline(always)]
+    fn body(xs: &[f32], y: &mut [f32]) {
+        for (&v, y) in xs.iter().zip(y) {
+            *y = v * sigmoid(v);
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn wide(xs: &[f32], y: &mut [f32]) {
+        body(xs, y)
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { wide(xs, y) };
+    }
+    body(xs, y)
+}
+
+/// The slope `d = swish'(x)` and the offset `c = swish(x) - x * d` of the linear stand-in, as
+/// [`values_into`] vectorised.
+fn slopes_into(xs: &[f32], d: &mut [f32], c: &mut [f32]) {
+    #[inline(always)]
+    fn body(xs: &[f32], d: &mut [f32], c: &mut [f32]) {
+        for ((&v, d), c) in xs.iter().zip(d).zip(c) {
+            let s = sigmoid(v);
+            let slope = s + v * s * (1.0 - s);
+            *d = slope;
+            *c = v * s - v * slope;
+        }
+    }
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn wide(xs: &[f32], d: &mut [f32], c: &mut [f32]) {
+        body(xs, d, c)
+    }
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { wide(xs, d, c) };
+    }
+    body(xs, d, c)
 }
 
 /// The implementations [`pass_seconds`] times.
