@@ -319,8 +319,19 @@ impl Ppo {
                     }
                     out
                 };
+                // The behavioural-cloning term's expert pairs go through the policy together with
+                // the minibatch: one pass for both rows.
+                let demo = match &self.demos {
+                    Some(demos) if bc > 0.0 => {
+                        let len = demos.actions.len() / ad;
+                        let picks: Vec<usize> = (0..bs).map(|_| self.rng.random_range(0..len)).collect();
+                        Some(self.demo_rows(demos, &picks))
+                    }
+                    _ => None,
+                };
                 let d = &self.device;
-                let obs = matrix(gather(&rows.obs, od), bs, od, d);
+                let obs_rows = gather(&rows.obs, od);
+                let obs = matrix(obs_rows.clone(), bs, od, d);
                 let act = matrix(gather(&rows.actions, ad), bs, ad, d);
                 let old_lp = matrix(gather(&rows.old_log_probs, ad), bs, ad, d);
                 let old_v = matrix(gather(&rows.old_values, ns), bs, ns, d);
@@ -328,7 +339,14 @@ impl Ppo {
                 let adv = matrix(gather(&rows.advantages, 1), bs, 1, d);
 
                 let m = &self.model;
-                let mean = m.mean.forward(m.policy.forward(obs.clone(), self.cfg.policy.activation));
+                let (policy_in, policy_rows) = match &demo {
+                    Some((demo_obs, _)) => ([obs_rows, demo_obs.clone()].concat(), 2 * bs),
+                    None => (obs_rows, bs),
+                };
+                let means = m.mean.forward(
+                    m.policy.forward(matrix(policy_in, policy_rows, od, d), self.cfg.policy.activation),
+                );
+                let mean = means.clone().narrow(0, 0, bs);
                 let log_std = m.log_std.val();
                 let log_std2 = log_std.clone().unsqueeze_dim::<2>(0).expand([bs, ad]);
                 let mut lp = nets::normal_log_prob(act, mean, log_std2);
@@ -356,16 +374,11 @@ impl Ppo {
                 let entropy = log_std.add_scalar(0.5 + 0.5 * LN_2PI).sum();
                 let mut loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
                     - entropy.mul_scalar(beta);
-                let bc_loss = match &self.demos {
-                    Some(demos) if bc > 0.0 => {
-                        let len = demos.actions.len() / ad;
-                        let picks: Vec<usize> = (0..bs).map(|_| self.rng.random_range(0..len)).collect();
-                        let l = self.bc_loss(demos, &picks);
-                        loss = loss + l.clone().mul_scalar(bc);
-                        Some(l)
-                    }
-                    _ => None,
-                };
+                let bc_loss = demo.map(|(_, demo_actions)| {
+                    let l = (means.narrow(0, bs, bs) - matrix(demo_actions, bs, ad, d)).powi_scalar(2).mean();
+                    loss = loss.clone() + l.clone().mul_scalar(bc);
+                    l
+                });
 
                 let (r, lr_vals) = (values(ratio), values(log_ratio));
                 let kl = r.iter().zip(&lr_vals).map(|(r, l)| f64::from((r - 1.0) - l)).sum::<f64>()
@@ -420,7 +433,8 @@ impl Ppo {
     }
 
     /// mean((mu(s_E) - a_E)^2) over the expert pairs `picks`.
-    fn bc_loss(&self, demos: &Demos, picks: &[usize]) -> Tensor<1> {
+    /// The normalised observations and the actions of the expert pairs `picks`.
+    fn demo_rows(&self, demos: &Demos, picks: &[usize]) -> (Vec<f32>, Vec<f32>) {
         let (od, ad, bs) = (self.obs_dim, self.act_dim, picks.len());
         let (mut raw, mut act) = (Vec::with_capacity(bs * od), Vec::with_capacity(bs * ad));
         for &i in picks {
@@ -429,10 +443,7 @@ impl Ppo {
         }
         let mut obs = Vec::with_capacity(bs * od);
         self.normalizer.normalize_into(&raw, &mut obs);
-        let d = &self.device;
-        let m = &self.model;
-        let mean = m.mean.forward(m.policy.forward(matrix(obs, bs, od, d), self.cfg.policy.activation));
-        (mean - matrix(act, bs, ad, d)).powi_scalar(2).mean()
+        (obs, act)
     }
 
     /// Normalised rows, old log-probs and values, and GAE targets, with the buffer statistics.

@@ -243,9 +243,10 @@ fn behavioural_cloning_without_demonstrations_is_an_error() {
     assert!(e.to_string().contains("demonstration actions"), "{e}");
 }
 
-/// What the reference update (before the activations had a kernel of their own: burn's
-/// `silu`, whose sigmoid is recomputed in the backward pass) gave on this fixed buffer:
-/// policy means at eight observations, then the policy and value losses.
+/// What the reference update gave on a fixed buffer (before the activations had a kernel of
+/// their own, when swish was burn's `silu`, whose sigmoid the backward pass recomputes, and the
+/// behavioural-cloning pairs had a policy pass of their own): policy means at eight observations,
+/// then the policy and value losses (and the behavioural-cloning loss).
 const REFERENCE_UPDATE: [f32; 18] = [
     -0.372334,
     -0.064429015,
@@ -266,9 +267,31 @@ const REFERENCE_UPDATE: [f32; 18] = [
     -0.006689743,
     16.285234,
 ];
+const REFERENCE_UPDATE_BC: [f32; 19] = [
+    -0.7346777,
+    -0.33401087,
+    0.36794406,
+    0.17144464,
+    -0.19159262,
+    -0.1932188,
+    -0.65733624,
+    -0.3201497,
+    0.46496397,
+    0.18413164,
+    0.10008536,
+    0.1286311,
+    -0.5751957,
+    -0.30486855,
+    0.56802756,
+    0.18445033,
+    -0.007814226,
+    16.284454,
+    0.09155854,
+];
 
-#[test]
-fn a_ten_pass_update_matches_the_reference_update_within_1e_5() {
+/// Ten passes over a fixed 512-step buffer with two value heads (and behavioural cloning with
+/// `bc`): the policy means at eight observations and the update's losses.
+fn ten_pass_update(bc: bool) -> Vec<f32> {
     let net = NetConfig { hidden: vec![64, 64], activation: Activation::Swish, ..NetConfig::default() };
     let cfg = PpoConfig {
         buffer_size: 512,
@@ -276,6 +299,7 @@ fn a_ten_pass_update_matches_the_reference_update_within_1e_5() {
         epochs: 10,
         kl_delta: 0.0,
         max_steps: 10_000,
+        bc_strength: if bc { 2.0 } else { 0.0 },
         policy: net.clone(),
         critic: net,
         ..PpoConfig::default()
@@ -287,12 +311,33 @@ fn a_ten_pass_update_matches_the_reference_update_within_1e_5() {
     let mut s = random_segment(&mut rng, 512);
     let gail: Vec<f32> = (0..512).map(|t| (t % 11) as f32 * 0.07).collect();
     s.add_signal(&gail);
+    if bc {
+        let demo_obs: Vec<f32> = (0..300 * OD).map(|i| ((i * 13 % 29) as f32 - 14.0) * 0.3 + 3.0).collect();
+        let demo_act: Vec<f32> =
+            demo_obs.chunks(OD).flat_map(|o| [(o[0] - 3.0) * 0.2, -(o[1] - 3.0) * 0.1]).collect();
+        ppo.set_demonstrations(demo_obs, demo_act).unwrap();
+    }
     let st = ppo.update(&[s]).unwrap();
     assert_eq!(st.minibatches, 80);
     let obs: Vec<f32> = (0..8 * OD).map(|i| ((i * 7 % 13) as f32 - 6.0) * 0.8 + 3.0).collect();
     let mut got = ppo.mean_actions(&obs);
     got.extend([st.policy_loss as f32, st.value_loss as f32]);
-    for (i, (g, r)) in got.iter().zip(REFERENCE_UPDATE).enumerate() {
-        assert!((g - r).abs() <= 1e-5 * r.abs().max(1.0), "value {i}: {g} against the reference {r}");
+    if bc {
+        got.push(st.bc_loss as f32);
+    }
+    got
+}
+
+#[test]
+fn a_ten_pass_update_matches_the_reference_update_within_1e_5() {
+    for (bc, reference) in [(false, &REFERENCE_UPDATE[..]), (true, &REFERENCE_UPDATE_BC[..])] {
+        let got = ten_pass_update(bc);
+        assert_eq!(got.len(), reference.len());
+        for (i, (g, r)) in got.iter().zip(reference).enumerate() {
+            assert!(
+                (g - r).abs() <= 1e-5 * r.abs().max(1.0),
+                "bc {bc}, value {i}: {g} against the reference {r}"
+            );
+        }
     }
 }
