@@ -277,7 +277,9 @@ fn a_killed_actor_is_restarted_with_current_weights_and_the_books_still_balance(
 fn an_actor_frozen_past_its_lease_is_dropped_and_goes_on_as_a_new_incarnation() {
     use nix::sys::signal::Signal;
     let run = "lease";
-    let (out, child) = train_until(run, 40_000, 3, &["--lease", "4"], 3);
+    // Long enough that the two other actors cannot finish the run while this one is frozen
+    // (40 000 steps once ended within the 15 s freeze, before the actor could hear of its lease).
+    let (out, child) = train_until(run, 160_000, 3, &["--lease", "4"], 3);
     let pid = find_process(&["actor", "--run", run, "1"]).expect("actor 1 is running");
     signal(pid, Signal::SIGSTOP);
     // Well past the 4 s lease, whose clock stands still while the learner's ingest waits on an
@@ -285,7 +287,7 @@ fn an_actor_frozen_past_its_lease_is_dropped_and_goes_on_as_a_new_incarnation() 
     // the connection, and the one sent again at the actor's next chunk tells it.
     std::thread::sleep(Duration::from_secs(15));
     signal(pid, Signal::SIGCONT);
-    let log = finish(child, Duration::from_secs(240));
+    let log = finish(child, Duration::from_secs(420));
     let s = summary(&out);
     assert_eq!(s["finished"], serde_json::json!(true));
     assert_eq!(s["restarts"]["actors"], serde_json::json!(0), "frozen, not killed: {s:#}");
