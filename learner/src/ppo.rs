@@ -339,9 +339,11 @@ impl Ppo {
                 let adv = matrix(gather(&rows.advantages, 1), bs, 1, d);
 
                 let m = &self.model;
-                let (policy_in, policy_rows) = match &demo {
-                    Some((demo_obs, _)) => ([obs_rows, demo_obs.clone()].concat(), 2 * bs),
-                    None => (obs_rows, bs),
+                let (policy_in, policy_rows, demo_actions) = match demo {
+                    Some((demo_obs, demo_actions)) => {
+                        ([obs_rows, demo_obs].concat(), 2 * bs, Some(demo_actions))
+                    }
+                    None => (obs_rows, bs, None),
                 };
                 let means = m.mean.forward(
                     m.policy.forward(matrix(policy_in, policy_rows, od, d), self.cfg.policy.activation),
@@ -374,7 +376,8 @@ impl Ppo {
                 let entropy = log_std.add_scalar(0.5 + 0.5 * LN_2PI).sum();
                 let mut loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
                     - entropy.mul_scalar(beta);
-                let bc_loss = demo.map(|(_, demo_actions)| {
+                // mean((mu(s_E) - a_E)^2) over the expert pairs.
+                let bc_loss = demo_actions.map(|demo_actions| {
                     let l = (means.narrow(0, bs, bs) - matrix(demo_actions, bs, ad, d)).powi_scalar(2).mean();
                     loss = loss.clone() + l.clone().mul_scalar(bc);
                     l
@@ -432,7 +435,6 @@ impl Ppo {
         Ok(stats)
     }
 
-    /// mean((mu(s_E) - a_E)^2) over the expert pairs `picks`.
     /// The normalised observations and the actions of the expert pairs `picks`.
     fn demo_rows(&self, demos: &Demos, picks: &[usize]) -> (Vec<f32>, Vec<f32>) {
         let (od, ad, bs) = (self.obs_dim, self.act_dim, picks.len());
