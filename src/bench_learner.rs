@@ -147,7 +147,8 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
         "x".into(),
         "< 1".into(),
     ]);
-    // Targets of the learner-speed issue: 0.40 s for 20 passes, the 3-pass update in proportion.
+    // Targets of the learner-speed issue: 0.40 s for 20 passes, the 3-pass update in proportion,
+    // and 300 SAC updates per second.
     for ((times, epochs), target) in ppo_times.into_iter().zip(pass_counts).zip(["<= 0.06", "<= 0.40"]) {
         t.add_row(vec![
             format!("PPO update, buffer 2048, minibatch 64, {epochs} epochs, 2 x 128, two value heads"),
@@ -160,7 +161,7 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
         "SAC, batch 128, 2 x 256, twin Q + targets + actor + temperature".to_string(),
         format!("{:.0}", median(sac_rates)),
         "updates/s".into(),
-        ">= 200".into(),
+        ">= 300".into(),
     ]);
     t.add_row(vec![
         "GAIL scoring of 2048 steps, 2 x 128 on observation + action".to_string(),
