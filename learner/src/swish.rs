@@ -54,11 +54,12 @@ pub fn swish(x: Tensor<2>) -> Tensor<2> {
     let [rows, cols] = x.dims();
     let device = x.device();
     let xs = values(x.clone());
-    let (mut d, mut c) = (vec![0.0f32; xs.len()], vec![0.0f32; xs.len()]);
     if !x.is_tracked() {
-        values_into(&xs, &mut d);
-        return matrix(d, rows, cols, &device);
+        let mut y = vec![0.0f32; xs.len()];
+        values_into(&xs, &mut y);
+        return matrix(y, rows, cols, &device);
     }
+    let (mut d, mut c) = (vec![0.0f32; xs.len()], vec![0.0f32; xs.len()]);
     slopes_into(&xs, &mut d, &mut c);
     x * matrix(d, rows, cols, &device) + matrix(c, rows, cols, &device)
 }
