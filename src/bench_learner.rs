@@ -5,11 +5,11 @@ use std::time::Instant;
 
 use mag_discriminator::config::GailConfig;
 use mag_discriminator::gail::Discriminator;
+use mag_learner::activations;
 use mag_learner::config::{NetConfig, PpoConfig, SacConfig};
 use mag_learner::ppo::{Ppo, Signal};
 use mag_learner::sac::Sac;
 use mag_learner::segment::Segment;
-use mag_learner::swish;
 use mag_protocol::expert::ExpertSet;
 use mag_protocol::message::TRUNCATED;
 use mag_protocol::snapshot::Activation;
@@ -50,8 +50,8 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
     // measured under the same load.
     let (mut ours, mut burns) = (Vec::new(), Vec::new());
     for _ in 0..repeats {
-        burns.push(swish::pass_seconds(swish::Kernel::Burn, 500));
-        ours.push(swish::pass_seconds(swish::Kernel::Mag, 500));
+        burns.push(activations::pass_seconds(activations::Kernel::Burn, 500));
+        ours.push(activations::pass_seconds(activations::Kernel::Mag, 500));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let net = NetConfig { hidden: vec![128, 128], activation: Activation::Swish, ..NetConfig::default() };

@@ -3,8 +3,9 @@
 //! the [`Trainer`], with the discriminator in the same process as its rewarder. No Zenoh and no
 //! lag: the reference mode for learning checks, benchmarks and exact resume.
 //!
-//! Exact resume: a checkpoint holds the trainer's state plus this run's (sampling RNG, and for
-//! every environment its episode number and the actions taken in it so far) and the
+//! Exact resume: a checkpoint holds the trainer's state plus this run's (sampling RNG, for
+//! every environment its episode number and the actions taken in it so far, and the
+//! environments' exploration noise) and the
 //! discriminator's. Environments are deterministic, so replaying those actions restores them
 //! bit for bit.
 
@@ -16,6 +17,7 @@ use mag_discriminator::record::DiscRecord;
 use mag_learner::trainer::{NoRewarder, Outcome, Trainer, Transition, UpdateRecord};
 use mag_protocol::checkpoint::{Checkpoint, CheckpointDir};
 use mag_protocol::expert::ExpertSet;
+use mag_protocol::exploration::Exploration;
 use mag_protocol::message::{TERMINATED, TRUNCATED};
 use mag_protocol::snapshot::{PolicySnapshot, Scratch};
 use rand::{Rng, SeedableRng};
@@ -47,6 +49,8 @@ pub struct SyncRun<E: Env> {
     actions: Vec<f32>,
     obs_before: Vec<f32>,
     state: RunState,
+    /// Kept in a section of its own ("exploration"), so that checkpoints from before it resume.
+    exploration: Exploration,
     checkpoints: Option<CheckpointDir>,
 }
 
@@ -93,6 +97,15 @@ impl<E: Env> SyncRun<E> {
             }),
             _ => None,
         };
+        let exploration =
+            match resumed.as_ref().and_then(|ck| ck.sections.iter().find(|(n, _)| n == "exploration")) {
+                Some((_, bytes)) => {
+                    bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+                        .context("checkpoint section 'exploration'")?
+                        .0
+                }
+                None => Exploration::new(),
+            };
         let (venv, state) = match &resumed {
             Some(ck) => {
                 let state: RunState =
@@ -124,6 +137,7 @@ impl<E: Env> SyncRun<E> {
             obs_before: Vec::with_capacity(k * od),
             scratch: Scratch::default(),
             rewarder: disc.map(LocalRewarder::new),
+            exploration,
             policy,
             trainer,
             venv,
@@ -157,7 +171,9 @@ impl<E: Env> SyncRun<E> {
             self.policy.head_outputs(&self.obs_before, &mut self.raw, &mut self.scratch);
             let ow = self.policy.out_width();
             for i in 0..k {
-                self.policy.sample_from(
+                self.exploration.sample(
+                    &self.policy,
+                    i,
                     &self.raw[i * ow..(i + 1) * ow],
                     &mut self.actions[i * ad..(i + 1) * ad],
                     &mut self.state.rng,
@@ -188,6 +204,7 @@ impl<E: Env> SyncRun<E> {
             )?;
             let pos = &mut self.state.positions[i];
             if step.done() {
+                self.exploration.episode_ended(i);
                 *pos = (self.venv.episode(i), Vec::new());
             } else {
                 pos.1.extend_from_slice(action);
@@ -241,6 +258,11 @@ impl<E: Env> SyncRun<E> {
             bincode::serde::encode_to_vec(&self.state, bincode::config::standard())
                 .context("encoding the run state")?,
         ));
+        ck.sections.push((
+            "exploration".into(),
+            bincode::serde::encode_to_vec(&self.exploration, bincode::config::standard())
+                .context("encoding the exploration noise")?,
+        ));
         Ok(Some(dir.save(&ck)?))
     }
 }
@@ -248,7 +270,7 @@ impl<E: Env> SyncRun<E> {
 #[cfg(test)]
 mod tests {
     use mag_actor::pendulum::{Pendulum, PendulumConfig};
-    use mag_learner::config::NetConfig;
+    use mag_learner::config::{ExplorationNoise, NetConfig};
 
     use super::*;
 
@@ -286,27 +308,32 @@ mod tests {
 
     #[test]
     fn a_resumed_ppo_run_reaches_exactly_the_weights_of_the_uninterrupted_one() {
-        let mut straight = SyncRun::new(&small_ppo(), pendulums(1), None, None).unwrap();
-        run_updates(&mut straight, 6);
+        // gSDE's noise is redrawn every 7 steps: the checkpoint falls inside an interval, so the
+        // resumed run must continue with the saved noise to match.
+        for exploration in [ExplorationNoise::Gaussian, ExplorationNoise::Gsde] {
+            let mut cfg = small_ppo();
+            cfg.ppo.exploration = exploration;
+            cfg.ppo.gsde_resample_every = 7;
+            let mut straight = SyncRun::new(&cfg, pendulums(2), None, None).unwrap();
+            run_updates(&mut straight, 6);
 
-        let dir = tmp("resume");
-        let mut first =
-            SyncRun::new(&small_ppo(), pendulums(1), None, Some(ckdir(&dir, &small_ppo()))).unwrap();
-        run_updates(&mut first, 3); // checkpoint_every = 3: saved after update 3
-        // Work after the checkpoint is lost with the "crash".
-        for _ in 0..50 {
-            first.step().unwrap();
+            let dir = tmp("resume");
+            let mut first = SyncRun::new(&cfg, pendulums(2), None, Some(ckdir(&dir, &cfg))).unwrap();
+            run_updates(&mut first, 3); // checkpoint_every = 3: saved after update 3
+            // Work after the checkpoint is lost with the "crash".
+            for _ in 0..50 {
+                first.step().unwrap();
+            }
+            drop(first);
+            let mut resumed = SyncRun::new(&cfg, pendulums(2), None, Some(ckdir(&dir, &cfg))).unwrap();
+            assert_eq!(resumed.trainer().learner().updates(), 3);
+            run_updates(&mut resumed, 6);
+            assert_eq!(resumed.policy().weights, straight.policy().weights, "{exploration:?}");
+            assert_eq!(resumed.policy().log_std, straight.policy().log_std);
+            assert_eq!(resumed.policy().obs_mean, straight.policy().obs_mean);
+            assert_eq!(resumed.trainer().episodes(), straight.trainer().episodes());
+            std::fs::remove_dir_all(&dir).unwrap();
         }
-        drop(first);
-        let mut resumed =
-            SyncRun::new(&small_ppo(), pendulums(1), None, Some(ckdir(&dir, &small_ppo()))).unwrap();
-        assert_eq!(resumed.trainer().learner().updates(), 3);
-        run_updates(&mut resumed, 6);
-        assert_eq!(resumed.policy().weights, straight.policy().weights);
-        assert_eq!(resumed.policy().log_std, straight.policy().log_std);
-        assert_eq!(resumed.policy().obs_mean, straight.policy().obs_mean);
-        assert_eq!(resumed.trainer().episodes(), straight.trainer().episodes());
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -12,6 +12,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mag_protocol::codec::{DEFAULT_LIMIT, PROTOCOL_VERSION};
+use mag_protocol::exploration::Exploration;
 use mag_protocol::floats::Floats;
 use mag_protocol::handshake::{self, Refused};
 use mag_protocol::keys::{Role, RunKeys};
@@ -186,6 +187,8 @@ struct Life {
     _token: transport::LivelinessToken,
     venv: VecEnv<AuvEnv>,
     rng: ChaCha8Rng,
+    /// Each environment's exploration noise (gSDE), drawn from `rng`.
+    exploration: Exploration,
     streams: Vec<Stream>,
     /// Return so far of each environment's episode.
     running: Vec<f64>,
@@ -217,6 +220,7 @@ impl Life {
             _token: token,
             venv,
             rng: ChaCha8Rng::seed_from_u64(seed),
+            exploration: Exploration::new(),
             streams,
             running: vec![0.0; k],
         })
@@ -365,7 +369,9 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
             policy.head_outputs(&obs_before, &mut raw, &mut scratch);
             let ow = policy.out_width();
             for i in 0..k {
-                log_probs[i] = policy.sample_from(
+                log_probs[i] = life.exploration.sample(
+                    &policy,
+                    i,
                     &raw[i * ow..(i + 1) * ow],
                     &mut actions[i * ad..(i + 1) * ad],
                     &mut life.rng,
@@ -389,6 +395,7 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
                 c.flags.push(flags);
                 life.running[i] += f64::from(step.reward);
                 if flags != 0 {
+                    life.exploration.episode_ended(i);
                     c.final_obs.0.extend_from_slice(life.venv.final_obs(i));
                     totals.returns.push(life.running[i]);
                     totals.captures += u64::from(step.terminated && step.reward > 0.0);

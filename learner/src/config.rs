@@ -70,6 +70,21 @@ pub enum RatioClip {
     Joint,
 }
 
+/// How the PPO policy explores.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ExplorationNoise {
+    /// Independent Gaussian noise every step, its log standard deviation one learned value per
+    /// action (ML-Agents, the paper).
+    Gaussian,
+    /// Generalized state-dependent exploration (gSDE, Raffin et al. 2021, as SB3's `use_sde`
+    /// with `full_std`): the noise is phi(s) W, phi the last hidden layer's values (without
+    /// gradient to the body, SB3's default), W drawn per environment from N(0, exp(log_std)^2)
+    /// with one learned log_std per feature and action, and redrawn every
+    /// `gsde_resample_every` steps and at every episode start.
+    Gsde,
+}
+
 /// How a scheduled value moves from its start to its end over `max_steps` env steps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -137,8 +152,19 @@ pub struct PpoConfig {
     pub normalize: bool,
     /// Bound of the normalised observation. Default 5 (ML-Agents).
     pub obs_clip: f32,
-    /// Initial log standard deviation of the Gaussian policy. Default 0 (sigma = 1).
+    /// Initial log standard deviation of the Gaussian policy. Default 0 (sigma = 1). With gSDE
+    /// it starts every entry of the `[features][actions]` matrix, so an action's standard
+    /// deviation starts at |phi(s)| exp(init_log_std) (SB3's zoo uses -2 with 64 features).
     pub init_log_std: f32,
+    /// `gaussian` or `gsde`, see [`ExplorationNoise`]. Default `gaussian`. gSDE wants
+    /// `max_grad_norm` (SB3 clips at 0.5): its standard deviation is small where the features
+    /// are, and there a sample that an earlier normaliser placed far out gives a ratio that
+    /// explodes after one step (measured: log-ratios of 30-50 in the first update) and, without
+    /// the clip, a gradient that stalls Adam for thousands of steps.
+    pub exploration: ExplorationNoise,
+    /// With gSDE, steps of an environment between redraws of its noise matrix; 0 keeps it for
+    /// the whole episode (it is always redrawn at an episode start). Default 4 (SB3's zoo).
+    pub gsde_resample_every: u32,
     /// Scale of the initial policy-mean layer weights. Default 0.2 (ML-Agents' mean gain).
     pub mean_gain: f64,
     /// Non-finite losses or gradients in a row after which the learner stops. Default 10.
@@ -179,6 +205,8 @@ impl Default for PpoConfig {
             normalize: true,
             obs_clip: 5.0,
             init_log_std: 0.0,
+            exploration: ExplorationNoise::Gaussian,
+            gsde_resample_every: 4,
             mean_gain: 0.2,
             max_nonfinite: 10,
             bc_strength: 0.0,

@@ -6,6 +6,7 @@
 //! service ([`service`], `mag learner`) from actors' chunks over Zenoh. Policies leave as
 //! protocol [`mag_protocol::snapshot::PolicySnapshot`]s, which actors run without burn.
 
+pub mod activations;
 pub mod config;
 pub mod error;
 pub mod gae;
@@ -18,5 +19,4 @@ pub mod sac;
 pub mod segment;
 pub mod service;
 pub mod state;
-pub mod swish;
 pub mod trainer;

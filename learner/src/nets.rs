@@ -96,9 +96,9 @@ impl Mlp {
 
 pub fn activate(x: Tensor<2>, act: Activation) -> Tensor<2> {
     match act {
-        Activation::Tanh => x.tanh(),
+        Activation::Tanh => crate::activations::tanh_once(x),
         Activation::Relu => activation::relu(x),
-        Activation::Swish => crate::swish::swish(x),
+        Activation::Swish => crate::activations::swish(x),
     }
 }
 

@@ -1,4 +1,5 @@
-//! The PPO generator: a Gaussian policy with a state-independent log-std, a separate critic with
+//! The PPO generator: a Gaussian policy with a state-independent log-std (or gSDE's
+//! state-dependent one, see [`ExplorationNoise::Gsde`]), a separate critic with
 //! one value head per reward signal, and the ML-Agents update (GAE per signal, advantages
 //! averaged over signals and normalised over the buffer, per-dimension or joint ratio clipping,
 //! value clipping, entropy bonus, linear schedules) with the paper's KL bound (eq. 9).
@@ -13,13 +14,13 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use mag_protocol::checkpoint::Checkpoint;
 use mag_protocol::floats::Floats;
-use mag_protocol::snapshot::{Head, PolicySnapshot};
+use mag_protocol::snapshot::{Head, PolicySnapshot, SDE_VARIANCE_EPS};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{PpoConfig, RatioClip};
+use crate::config::{ExplorationNoise, PpoConfig, RatioClip};
 use crate::error::LearnerError;
 use crate::gae::{GaeInput, gae};
 use crate::nets::{self, LN_2PI, Mlp, matrix, values};
@@ -46,6 +47,8 @@ pub struct Signal {
 pub struct PpoModel {
     pub policy: Mlp,
     pub mean: Linear,
+    /// One value per action; with gSDE one per feature and action, `[features][actions]`
+    /// row-major.
     pub log_std: Param<Tensor<1>>,
     pub critic: Mlp,
     /// One output per reward signal.
@@ -58,8 +61,43 @@ impl PpoModel {
         let critic = Mlp::new(obs_dim, &cfg.critic, device);
         let mean = nets::linear(policy.out_dim(), act_dim, cfg.policy.init, cfg.mean_gain, device);
         let values = nets::linear(critic.out_dim(), signals, cfg.critic.init, 1.0, device);
-        let log_std = Param::from_tensor(Tensor::full([act_dim], cfg.init_log_std, device));
+        let stds = match cfg.exploration {
+            ExplorationNoise::Gaussian => act_dim,
+            ExplorationNoise::Gsde => policy.out_dim() * act_dim,
+        };
+        let log_std = Param::from_tensor(Tensor::full([stds], cfg.init_log_std, device));
         Self { policy, mean, log_std, critic, values }
+    }
+
+    /// Policy means and per-row log standard deviations `[B, A]` for normalised observations.
+    fn policy_forward(&self, cfg: &PpoConfig, obs: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
+        let features = self.policy.forward(obs, cfg.policy.activation);
+        let mean = self.mean.forward(features.clone());
+        let log_std = self.row_log_std(cfg.exploration, features);
+        (mean, log_std)
+    }
+
+    /// The log standard deviation of every row's action distribution, from the rows' last
+    /// hidden layer values.
+    fn row_log_std(&self, exploration: ExplorationNoise, features: Tensor<2>) -> Tensor<2> {
+        let [rows, latent] = features.dims();
+        let log_std = self.log_std.val();
+        let ad = log_std.dims()[0] / latent.max(1);
+        match exploration {
+            ExplorationNoise::Gaussian => {
+                let ad = log_std.dims()[0];
+                log_std.unsqueeze_dim::<2>(0).expand([rows, ad])
+            }
+            // sigma_j^2 = sum_i phi_i^2 exp(2 log_std_ij) + eps, phi without gradient (SB3's
+            // learn_features = false).
+            ExplorationNoise::Gsde => {
+                let var = features
+                    .detach()
+                    .powi_scalar(2)
+                    .matmul(log_std.mul_scalar(2.0).exp().reshape([latent, ad]));
+                var.add_scalar(SDE_VARIANCE_EPS).log().mul_scalar(0.5)
+            }
+        }
     }
 }
 
@@ -308,6 +346,8 @@ impl Ppo {
         let per_epoch = n / bs;
         let (mut sum_pl, mut sum_vl, mut sum_kl, mut sum_cf, mut sum_gn, mut sum_bc, mut taken) =
             (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0u32);
+        let gsde = self.cfg.exploration == ExplorationNoise::Gsde;
+        let mut sum_entropy = 0.0;
         'epochs: for _ in 0..self.cfg.epochs {
             order.shuffle(&mut self.rng);
             for mb in 0..per_epoch {
@@ -345,13 +385,12 @@ impl Ppo {
                     }
                     None => (obs_rows, bs, None),
                 };
-                let means = m.mean.forward(
-                    m.policy.forward(matrix(policy_in, policy_rows, od, d), self.cfg.policy.activation),
-                );
+                let features =
+                    m.policy.forward(matrix(policy_in, policy_rows, od, d), self.cfg.policy.activation);
+                let means = m.mean.forward(features.clone());
                 let mean = means.clone().narrow(0, 0, bs);
-                let log_std = m.log_std.val();
-                let log_std2 = log_std.clone().unsqueeze_dim::<2>(0).expand([bs, ad]);
-                let mut lp = nets::normal_log_prob(act, mean, log_std2);
+                let log_std = m.row_log_std(self.cfg.exploration, features.narrow(0, 0, bs));
+                let mut lp = nets::normal_log_prob(act, mean, log_std.clone());
                 let mut old = old_lp;
                 if self.cfg.ratio_clip == RatioClip::Joint {
                     lp = lp.sum_dim(1);
@@ -373,7 +412,9 @@ impl Ppo {
                 } else {
                     err.mean()
                 };
-                let entropy = log_std.add_scalar(0.5 + 0.5 * LN_2PI).sum();
+                // Mean over the rows of sum_j (log sigma_j + (1 + ln 2 pi) / 2).
+                let entropy = log_std.sum_dim(1).mean().add_scalar(ad as f32 * (0.5 + 0.5 * LN_2PI));
+                let entropy_value = if gsde { f64::from(entropy.clone().into_scalar::<f32>()) } else { 0.0 };
                 let mut loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
                     - entropy.mul_scalar(beta);
                 // mean((mu(s_E) - a_E)^2) over the expert pairs.
@@ -391,6 +432,7 @@ impl Ppo {
                 if self.cfg.kl_delta > 0.0 && kl > self.cfg.kl_delta {
                     stats.kl_stopped = true;
                     sum_kl += kl;
+                    sum_entropy += entropy_value;
                     sum_cf += clipfrac;
                     break 'epochs;
                 }
@@ -409,6 +451,7 @@ impl Ppo {
                 sum_vl += f64::from(value_loss.into_scalar::<f32>());
                 sum_kl += kl;
                 sum_cf += clipfrac;
+                sum_entropy += entropy_value;
                 sum_gn += norm;
                 if let Some(l) = bc_loss {
                     sum_bc += f64::from(l.into_scalar::<f32>());
@@ -427,8 +470,12 @@ impl Ppo {
         stats.grad_norm = sum_gn / k;
         stats.bc_loss = sum_bc / k;
         stats.minibatches = taken;
-        stats.entropy =
-            values(self.model.log_std.val()).iter().map(|ls| f64::from(ls + 0.5 + 0.5 * LN_2PI)).sum();
+        // gSDE's entropy depends on the state: its mean over the minibatches the update took.
+        stats.entropy = if gsde {
+            sum_entropy / f64::from(taken + u32::from(stats.kl_stopped)).max(1.0)
+        } else {
+            values(self.model.log_std.val()).iter().map(|ls| f64::from(ls + 0.5 + 0.5 * LN_2PI)).sum()
+        };
         self.counters.env_steps += n as u64;
         self.counters.updates += 1;
         self.counters.policy_version += 1;
@@ -468,14 +515,14 @@ impl Ppo {
         let plain = self.model.valid();
         let base = self.device.clone().inner();
         let x = matrix(obs.clone(), n, od, &base);
-        let mean = values(plain.mean.forward(plain.policy.forward(x.clone(), self.cfg.policy.activation)));
+        let (mean, log_std) = plain.policy_forward(&self.cfg, x.clone());
+        let (mean, log_std) = (values(mean), values(log_std));
         let old_values = values(plain.values.forward(plain.critic.forward(x, self.cfg.critic.activation)));
         let boot_values = values(
             plain
                 .values
                 .forward(plain.critic.forward(matrix(boot, nb, od, &base), self.cfg.critic.activation)),
         );
-        let log_std = values(plain.log_std.val());
         let mut actions = Vec::with_capacity(n * ad);
         for s in segments {
             actions.extend_from_slice(&s.actions);
@@ -483,9 +530,8 @@ impl Ppo {
         let old_log_probs: Vec<f32> = actions
             .iter()
             .zip(&mean)
-            .enumerate()
-            .map(|(i, (a, m))| {
-                let ls = log_std[i % ad];
+            .zip(&log_std)
+            .map(|((a, m), ls)| {
                 let z = (a - m) / ls.exp();
                 -0.5 * z * z - ls - 0.5 * LN_2PI
             })
@@ -557,7 +603,12 @@ impl Ppo {
             act_dim: self.act_dim as u32,
             hidden: self.cfg.policy.hidden.clone(),
             activation: self.cfg.policy.activation,
-            head: Head::Gaussian,
+            head: match self.cfg.exploration {
+                ExplorationNoise::Gaussian => Head::Gaussian,
+                ExplorationNoise::Gsde => {
+                    Head::StateDependent { resample_every: self.cfg.gsde_resample_every, squashed: false }
+                }
+            },
             obs_mean: Floats(self.normalizer.mean()),
             obs_std: Floats(self.normalizer.std()),
             obs_clip: self.normalizer.clip(),
@@ -575,6 +626,19 @@ impl Ppo {
         let plain = self.model.valid();
         let x = matrix(obs, n, self.obs_dim, &self.device.clone().inner());
         values(plain.mean.forward(plain.policy.forward(x, self.cfg.policy.activation)))
+    }
+
+    /// The burn log-density of each row of `actions` (summed over action dimensions) given raw
+    /// observations, for comparing with the snapshot's.
+    pub fn log_probs(&self, raw_obs: &[f32], actions: &[f32]) -> Vec<f32> {
+        let n = raw_obs.len() / self.obs_dim;
+        let mut obs = Vec::new();
+        self.normalizer.normalize_into(raw_obs, &mut obs);
+        let plain = self.model.valid();
+        let base = self.device.clone().inner();
+        let (mean, log_std) = plain.policy_forward(&self.cfg, matrix(obs, n, self.obs_dim, &base));
+        let a = matrix(actions.to_vec(), n, self.act_dim, &base);
+        values(nets::normal_log_prob(a, mean, log_std).sum_dim(1))
     }
 
     /// Everything needed to continue: weights, optimiser, normaliser, counters, RNG, config.
@@ -618,6 +682,7 @@ impl Ppo {
         state::same("reward signals", names(&st.signals), names(&signals))?;
         state::same("policy network", format!("{:?}", saved.policy), format!("{:?}", cfg.policy))?;
         state::same("critic network", format!("{:?}", saved.critic), format!("{:?}", cfg.critic))?;
+        state::same("exploration", format!("{:?}", saved.exploration), format!("{:?}", cfg.exploration))?;
         let mut ppo = Self::new(cfg, obs_dim, act_dim, signals, 0)?;
         ppo.model = state::load_module(ppo.model, ck.section("model")?)?;
         ppo.optim = state::load_optimizer(adam(&ppo.cfg), ck.section("optimizer")?)?;

@@ -2,12 +2,13 @@
 //! right way, non-finite inputs are skipped and counted, checkpoints round-trip and refuse
 //! what does not fit.
 
-use mag_learner::config::{NetConfig, PpoConfig, RatioClip, Schedule};
+use mag_learner::config::{ExplorationNoise, NetConfig, PpoConfig, RatioClip, Schedule};
 use mag_learner::error::LearnerError;
 use mag_learner::ppo::{Ppo, Signal};
 use mag_learner::segment::Segment;
+use mag_protocol::exploration::Exploration;
 use mag_protocol::message::{TERMINATED, TRUNCATED};
-use mag_protocol::snapshot::{Activation, Scratch};
+use mag_protocol::snapshot::{Activation, Head, Scratch};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -340,4 +341,96 @@ fn a_ten_pass_update_matches_the_reference_update_within_1e_5() {
             );
         }
     }
+}
+
+/// gSDE with SB3's gradient-norm clip, which it needs (see `PpoConfig::exploration`).
+fn gsde_cfg() -> PpoConfig {
+    PpoConfig {
+        exploration: ExplorationNoise::Gsde,
+        gsde_resample_every: 8,
+        init_log_std: -1.0,
+        max_grad_norm: 0.5,
+        ..cfg()
+    }
+}
+
+#[test]
+fn a_gsde_snapshot_scores_actions_as_the_learner_does() {
+    // The actors' log-density of the marginal (snapshot) and the learner's (burn) agree, so the
+    // ratio's old policy is the one that acted.
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let mut ppo = Ppo::new(gsde_cfg(), OD, AD, extrinsic(), 7).unwrap();
+    ppo.update(&[random_segment(&mut rng, 256)]).unwrap();
+    let snap = ppo.snapshot().unwrap();
+    snap.validate().unwrap();
+    assert_eq!(snap.head, Head::StateDependent { resample_every: 8, squashed: false });
+    assert_eq!(snap.log_std.len(), 16 * AD);
+    let n = 64;
+    let obs: Vec<f32> = (0..n * OD).map(|_| rng.random_range(-6.0..6.0)).collect();
+    let mut raw = vec![0.0; n * snap.out_width()];
+    snap.head_outputs(&obs, &mut raw, &mut Scratch::default());
+    let mut exploration = Exploration::new();
+    let mut actions = vec![0.0; n * AD];
+    let mut ours = Vec::new();
+    for (i, (r, a)) in raw.chunks(snap.out_width()).zip(actions.chunks_mut(AD)).enumerate() {
+        ours.push(exploration.sample(&snap, i, r, a, &mut rng));
+    }
+    let burn = ppo.log_probs(&obs, &actions);
+    let worst = burn.iter().zip(&ours).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-4, "largest difference {worst}");
+    // The standard deviation depends on the state: two observations give two spreads.
+    let (s0, s1) = (snap.log_prob(&raw[..snap.out_width()], &raw[..AD]), {
+        let r = &raw[snap.out_width()..2 * snap.out_width()];
+        snap.log_prob(r, &r[..AD])
+    });
+    assert!((s0 - s1).abs() > 1e-3, "{s0} vs {s1}");
+}
+
+#[test]
+fn gsde_updates_bring_the_mean_action_of_a_one_step_bandit_to_its_target() {
+    let mut rng = ChaCha8Rng::seed_from_u64(2);
+    let mut c = gsde_cfg();
+    c.learning_rate = 3e-3;
+    c.schedule = Schedule::Constant;
+    c.kl_delta = 0.0;
+    c.gsde_resample_every = 1;
+    let mut ppo = Ppo::new(c, OD, AD, extrinsic(), 3).unwrap();
+    let mut noise = ChaCha8Rng::seed_from_u64(5);
+    // Squared error of the deterministic first action on fixed observations.
+    let probe = segment(&mut ChaCha8Rng::seed_from_u64(9), 200, |_, _| [0.0; AD]);
+    let error = |ppo: &Ppo| {
+        let means = ppo.mean_actions(&probe.obs);
+        let rows = probe.obs.chunks(OD).zip(means.chunks(AD));
+        rows.map(|(o, m)| (m[0] - (o[0] - 3.0) * 0.25).powi(2)).sum::<f32>() / 200.0
+    };
+    let before = error(&ppo);
+    for _ in 0..30 {
+        let snap = ppo.snapshot().unwrap();
+        let (mut scratch, mut exploration) = (Scratch::default(), Exploration::new());
+        let mut raw = vec![0.0; snap.out_width()];
+        let mut s = segment(&mut rng, 256, |obs, _| {
+            let mut a = [0.0; AD];
+            snap.head_outputs(obs, &mut raw, &mut scratch);
+            exploration.sample(&snap, 0, &raw, &mut a, &mut noise);
+            a
+        });
+        s.flags.iter_mut().for_each(|f| *f = TERMINATED);
+        s.final_obs = s.obs.clone();
+        let st = ppo.update(&[s]).unwrap();
+        assert!(st.approx_kl.is_finite() && st.entropy.is_finite(), "{st:?}");
+    }
+    let after = error(&ppo);
+    assert!(after < 0.5 * before, "squared error of the mean went from {before} to {after}");
+}
+
+#[test]
+fn a_checkpoint_resumes_only_with_its_own_exploration() {
+    let mut rng = ChaCha8Rng::seed_from_u64(12);
+    let mut ppo = Ppo::new(gsde_cfg(), OD, AD, extrinsic(), 3).unwrap();
+    ppo.update(&[random_segment(&mut rng, 256)]).unwrap();
+    let ck = ppo.checkpoint().unwrap();
+    let back = Ppo::resume(gsde_cfg(), OD, AD, extrinsic(), &ck).unwrap();
+    assert_eq!(back.snapshot().unwrap(), ppo.snapshot().unwrap());
+    let e = Ppo::resume(cfg(), OD, AD, extrinsic(), &ck).err().unwrap().to_string();
+    assert!(e.contains("exploration"), "{e}");
 }

@@ -22,7 +22,8 @@ use serde::de::DeserializeOwned;
 /// the observation layout, and raise the [`Message::SINCE`] of the messages that changed.
 ///
 /// 3: `Credit` carries the learner's policy version; `Ledger`; `Control::LeaseExpired`.
-pub const PROTOCOL_VERSION: u16 = 3;
+/// 4: a policy's `Head::StateDependent` (gSDE); earlier policies read the same.
+pub const PROTOCOL_VERSION: u16 = 4;
 /// Bodies larger than this are refused unless a caller gives another limit (bytes).
 pub const DEFAULT_LIMIT: usize = 64 << 20;
 /// Size of the envelope header (bytes).

@@ -3,7 +3,8 @@
 //! Everything two processes must agree on lives here: the observation and action spaces
 //! ([`spaces`]), demonstration files ([`demo`]), key expressions ([`keys`]), messages
 //! ([`message`]) in their envelope ([`codec`]), the policy snapshot with the forward pass every
-//! process computes identically ([`snapshot`]), the Zenoh transport ([`transport`]) and the
+//! process computes identically ([`snapshot`]) and the exploration noise environments act with
+//! ([`exploration`]), the Zenoh transport ([`transport`]) and the
 //! handshake a joining process makes ([`handshake`]). Nothing
 //! here depends on a simulator or on a tensor library. The [`checkpoint`] container is shared by
 //! the processes that train; the run folder's files are named in [`run_dir`], the seeds a run
@@ -14,6 +15,7 @@ pub mod checkpoint;
 pub mod codec;
 pub mod demo;
 pub mod expert;
+pub mod exploration;
 pub mod floats;
 pub mod handshake;
 pub mod hash;

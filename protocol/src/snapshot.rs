@@ -2,9 +2,10 @@
 //! process computes identically (no tensor library).
 //!
 //! Network: observation -> normalise ((o - mean) / std, clamped to +-clip) -> hidden layers with
-//! an activation -> a linear output layer read by the [`Head`]: either the Gaussian mean with a
-//! state-independent log standard deviation per action (PPO), or mean and log-std of a Gaussian
-//! squashed by tanh (SAC).
+//! an activation -> a linear output layer read by the [`Head`]: the Gaussian mean with a
+//! state-independent log standard deviation per action (PPO), mean and log-std of a Gaussian
+//! squashed by tanh (SAC), or the mean with generalized state-dependent exploration (gSDE),
+//! whose noise is a linear function of the last hidden layer (see [`crate::exploration`]).
 //! Weights are flat f32, layer after layer: the weight matrix `[inputs][outputs]` row-major, then
 //! the bias `[outputs]`. Saved to a file, the snapshot is the trained controller a vehicle runs.
 
@@ -42,7 +43,17 @@ pub enum Head {
     /// Output = [mean, s] per action; log-std = lo + (hi - lo) (tanh(s) + 1) / 2; the action is
     /// tanh(mean + exp(log-std) * noise), its deterministic version tanh(mean). `log_std` is empty.
     Squashed { log_std_min: f32, log_std_max: f32 },
+    /// gSDE (Raffin et al. 2021): output = mean; with the last hidden layer's values `phi` the
+    /// action is mean + phi W, W `[latent][act]` drawn with entries N(0, exp(log_std)^2) and kept
+    /// for `resample_every` steps of an environment (0: for the whole episode) and redrawn at
+    /// every episode start. Its marginal is N(mean, sigma^2) with
+    /// sigma_j^2 = sum_i phi_i^2 exp(2 log_std_ij) + 1e-6. `log_std` holds `[latent][act]`
+    /// values, row-major. With `squashed` the action is tanh of that, as [`Head::Squashed`].
+    StateDependent { resample_every: u32, squashed: bool },
 }
+
+/// Added to gSDE's variance so that a zero feature vector keeps a density (SB3's epsilon).
+pub const SDE_VARIANCE_EPS: f32 = 1e-6;
 
 /// A policy at one version.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -62,7 +73,8 @@ pub struct PolicySnapshot {
     pub obs_clip: f32,
     /// All layers' weights and biases, see the module docs.
     pub weights: Floats,
-    /// Log standard deviation of the Gaussian, per action (empty for a squashed head).
+    /// Log standard deviation of the Gaussian, per action (empty for a squashed head, per
+    /// feature and action for a state-dependent one).
     pub log_std: Floats,
 }
 
@@ -86,6 +98,8 @@ pub enum InvalidSnapshot {
     Clip(f32),
     #[error("squashed head bounds [{0}, {1}] are not a finite range")]
     Bounds(f32, f32),
+    #[error("a state-dependent head needs at least one hidden layer for its features")]
+    NoFeatures,
 }
 
 /// A snapshot file that could not be read or written, with the file named.
@@ -124,18 +138,32 @@ pub const BATCH: usize = 16;
 
 impl PolicySnapshot {
     /// Values the output layer produces per observation.
-    pub fn out_width(&self) -> usize {
+    fn output_layer_width(&self) -> usize {
         match self.head {
-            Head::Gaussian => self.act_dim as usize,
+            Head::Gaussian | Head::StateDependent { .. } => self.act_dim as usize,
             Head::Squashed { .. } => 2 * self.act_dim as usize,
         }
+    }
+
+    /// Width of gSDE's features (the last hidden layer), 0 for other heads.
+    pub fn latent_width(&self) -> usize {
+        match self.head {
+            Head::StateDependent { .. } => self.hidden.last().map_or(0, |&h| h as usize),
+            _ => 0,
+        }
+    }
+
+    /// Values per observation in a row of [`PolicySnapshot::head_outputs`]: the output layer's,
+    /// then for a state-dependent head the features its noise is made from.
+    pub fn out_width(&self) -> usize {
+        self.output_layer_width() + self.latent_width()
     }
 
     /// Layer shapes (inputs, outputs), input layer first, output layer last.
     pub fn layers(&self) -> Vec<(usize, usize)> {
         let mut widths = vec![self.obs_dim as usize];
         widths.extend(self.hidden.iter().map(|&h| h as usize));
-        widths.push(self.out_width());
+        widths.push(self.output_layer_width());
         widths.windows(2).map(|w| (w[0], w[1])).collect()
     }
 
@@ -154,12 +182,18 @@ impl PolicySnapshot {
         for &h in &self.hidden {
             width("a hidden width", h)?;
         }
-        let od = self.obs_dim as usize;
+        let (od, ad) = (self.obs_dim as usize, self.act_dim as usize);
+        let log_stds = match self.head {
+            Head::Gaussian => ad,
+            Head::Squashed { .. } => 0,
+            Head::StateDependent { .. } if self.hidden.is_empty() => return Err(InvalidSnapshot::NoFeatures),
+            Head::StateDependent { .. } => self.latent_width() * ad,
+        };
         let parts: [(&'static str, &Floats, usize); 4] = [
             ("obs_mean", &self.obs_mean, od),
             ("obs_std", &self.obs_std, od),
             ("weights", &self.weights, self.parameter_count()),
-            ("log_std", &self.log_std, if self.head == Head::Gaussian { self.act_dim as usize } else { 0 }),
+            ("log_std", &self.log_std, log_stds),
         ];
         if let Head::Squashed { log_std_min: lo, log_std_max: hi } = self.head
             && !(lo.is_finite() && hi.is_finite() && lo < hi)
@@ -202,10 +236,10 @@ impl PolicySnapshot {
         self.deterministic(&scratch.head, out);
     }
 
-    /// Output-layer values for one observation, left in `scratch.head`.
+    /// One observation's row (see [`PolicySnapshot::out_width`]), left in `scratch.head`.
     fn head_output(&self, obs: &[f32], scratch: &mut Scratch) {
         assert_eq!(obs.len(), self.obs_dim as usize, "observation size");
-        let ow = self.out_width();
+        let ow = self.output_layer_width();
         let Scratch { a, b, head } = scratch;
         self.normalise_into(obs, a);
         let mut offset = 0;
@@ -226,14 +260,22 @@ impl PolicySnapshot {
         }
         head.clear();
         head.extend_from_slice(&a[..ow]);
+        // After the last swap `b` holds the last hidden layer's values.
+        head.extend_from_slice(&b[..self.latent_width()]);
     }
 
-    /// The deterministic action from one observation's output-layer values.
+    /// Whether actions are tanh of the Gaussian sample.
+    pub fn squashed(&self) -> bool {
+        matches!(self.head, Head::Squashed { .. } | Head::StateDependent { squashed: true, .. })
+    }
+
+    /// The deterministic action from one observation's row.
     fn deterministic(&self, raw: &[f32], out: &mut [f32]) {
         let ad = self.act_dim as usize;
-        match self.head {
-            Head::Gaussian => out.copy_from_slice(&raw[..ad]),
-            Head::Squashed { .. } => out.iter_mut().zip(&raw[..ad]).for_each(|(o, m)| *o = m.tanh()),
+        if self.squashed() {
+            out.iter_mut().zip(&raw[..ad]).for_each(|(o, m)| *o = m.tanh());
+        } else {
+            out.copy_from_slice(&raw[..ad]);
         }
     }
 
@@ -251,23 +293,24 @@ impl PolicySnapshot {
         scratch.head = raw;
     }
 
-    /// Output-layer values for `n = obs.len() / obs_dim` observations, written into `out`
-    /// (`n * out_width()` floats); [`PolicySnapshot::sample_from`] turns each row into an
-    /// action. Observations are taken [`BATCH`] at a time with activations laid out
+    /// Rows (see [`PolicySnapshot::out_width`]) for `n = obs.len() / obs_dim` observations,
+    /// written into `out` (`n * out_width()` floats); [`PolicySnapshot::sample_from`] or an
+    /// [`crate::exploration::Exploration`] turns each row into an action. Observations are taken [`BATCH`] at a time with activations laid out
     /// feature-major, so each weight is read once per batch and the arithmetic runs across
     /// observations in vector registers.
     pub fn head_outputs(&self, obs: &[f32], out: &mut [f32], scratch: &mut Scratch) {
-        let (od, ad) = (self.obs_dim as usize, self.out_width());
+        let (od, ad, lw) = (self.obs_dim as usize, self.output_layer_width(), self.latent_width());
+        let rw = ad + lw;
         assert_eq!(obs.len() % od, 0, "observation batch size");
         let n = obs.len() / od;
-        assert_eq!(out.len(), n * ad, "output batch size");
+        assert_eq!(out.len(), n * rw, "output batch size");
         // Full batches through the batched kernel; the few rows left over one at a time, which
         // costs less than padding them to a whole batch (an actor with one environment would
         // otherwise compute 16 rows per step).
         let full = n / BATCH * BATCH;
         for r in full..n {
             self.head_output(&obs[r * od..(r + 1) * od], scratch);
-            out[r * ad..(r + 1) * ad].copy_from_slice(&scratch.head);
+            out[r * rw..(r + 1) * rw].copy_from_slice(&scratch.head);
         }
         let n_layers = self.hidden.len() + 1;
         let Scratch { a, b, .. } = scratch;
@@ -299,7 +342,10 @@ impl PolicySnapshot {
             }
             for r in 0..rows {
                 for j in 0..ad {
-                    out[(start + r) * ad + j] = a[j * BATCH + r];
+                    out[(start + r) * rw + j] = a[j * BATCH + r];
+                }
+                for j in 0..lw {
+                    out[(start + r) * rw + ad + j] = b[j * BATCH + r];
                 }
             }
         }
@@ -319,18 +365,29 @@ impl PolicySnapshot {
     }
 
     /// Mean and log-std per action of one observation's output-layer values.
-    fn gaussian(&self, raw: &[f32], i: usize) -> (f32, f32) {
+    pub(crate) fn gaussian(&self, raw: &[f32], i: usize) -> (f32, f32) {
+        let ad = self.act_dim as usize;
         match self.head {
             Head::Gaussian => (raw[i], self.log_std[i]),
             Head::Squashed { log_std_min: lo, log_std_max: hi } => {
-                let s = raw[self.act_dim as usize + i];
+                let s = raw[ad + i];
                 (raw[i], lo + 0.5 * (hi - lo) * (s.tanh() + 1.0))
+            }
+            Head::StateDependent { .. } => {
+                let var: f32 = raw[ad..]
+                    .iter()
+                    .enumerate()
+                    .map(|(k, phi)| phi * phi * (2.0 * self.log_std[k * ad + i]).exp())
+                    .sum();
+                (raw[i], 0.5 * (var + SDE_VARIANCE_EPS).ln())
             }
         }
     }
 
-    /// Samples an action from one observation's output-layer values (a row of
-    /// [`PolicySnapshot::head_outputs`]); returns its log-probability.
+    /// Samples an action from one observation's row (of [`PolicySnapshot::head_outputs`]) with
+    /// fresh noise; returns its log-probability. For a state-dependent head that is a new noise
+    /// matrix for this step alone: [`crate::exploration::Exploration`] keeps one per
+    /// environment.
     pub fn sample_from<R: Rng>(&self, raw: &[f32], action: &mut [f32], rng: &mut R) -> f32 {
         let mut logp = 0.0;
         for (i, a) in action.iter_mut().enumerate() {
@@ -338,12 +395,19 @@ impl PolicySnapshot {
             let eps: f32 = rng.sample(rand_distr::StandardNormal);
             *a = m + ls.exp() * eps;
             logp += -0.5 * eps * eps - ls - HALF_LN_2PI;
-            if let Head::Squashed { .. } = self.head {
-                *a = a.tanh();
-                logp -= (1.0 - *a * *a + SQUASH_EPS).ln();
-            }
+            logp += self.squash(a);
         }
         logp
+    }
+
+    /// For a squashed head: replaces the Gaussian sample `u` by tanh(u) and returns the
+    /// log-density correction -ln(1 - tanh(u)^2); 0 and `u` unchanged otherwise.
+    pub(crate) fn squash(&self, u: &mut f32) -> f32 {
+        if !self.squashed() {
+            return 0.0;
+        }
+        *u = u.tanh();
+        -(1.0 - *u * *u + SQUASH_EPS).ln()
     }
 
     /// Log-probability of `action` given one observation's output-layer values.
@@ -353,12 +417,11 @@ impl PolicySnapshot {
             .enumerate()
             .map(|(i, &a)| {
                 let (m, ls) = self.gaussian(raw, i);
-                let (u, correction) = match self.head {
-                    Head::Gaussian => (a, 0.0),
-                    Head::Squashed { .. } => {
-                        let a = a.clamp(-1.0 + 1e-6, 1.0 - 1e-6);
-                        (a.atanh(), (1.0 - a * a + SQUASH_EPS).ln())
-                    }
+                let (u, correction) = if self.squashed() {
+                    let a = a.clamp(-1.0 + 1e-6, 1.0 - 1e-6);
+                    (a.atanh(), (1.0 - a * a + SQUASH_EPS).ln())
+                } else {
+                    (a, 0.0)
                 };
                 let z = (u - m) / ls.exp();
                 -0.5 * z * z - ls - HALF_LN_2PI - correction

@@ -122,7 +122,7 @@ proptest! {
 
     /// No flipped bit yields another message: the checksum covers the body, and a flip in the
     /// header's protocol version that lands on another version this build reads the message's
-    /// layout in (version 3 -> 2: a chunk reads the same since 2) decodes to the same message.
+    /// layout in (a chunk reads the same since version 2) decodes to the same message.
     #[test]
     fn every_bit_flip_is_detected_or_changes_nothing(c in chunk(), byte in 0usize..10_000, bit in 0u8..8) {
         let mut bytes = codec::encode(&c).unwrap();
@@ -168,16 +168,11 @@ fn an_older_protocol_version_is_refused_with_both_versions_named() {
     let credit =
         Credit { run: "r".into(), actor: 1, incarnation: 2, env: 0, until_seq: 9, policy_version: 4 };
     let mut bytes = codec::encode(&credit).unwrap();
-    bytes[4..6].copy_from_slice(&(PROTOCOL_VERSION - 1).to_le_bytes());
+    bytes[4..6].copy_from_slice(&2u16.to_le_bytes());
     let err = codec::decode::<Credit>(&bytes).unwrap_err();
-    assert_eq!(
-        err,
-        CodecError::UnsupportedVersion { found: PROTOCOL_VERSION - 1, supported: PROTOCOL_VERSION }
-    );
+    assert_eq!(err, CodecError::UnsupportedVersion { found: 2, supported: PROTOCOL_VERSION });
     let text = err.to_string();
-    assert!(
-        text.contains(&(PROTOCOL_VERSION - 1).to_string()) && text.contains(&PROTOCOL_VERSION.to_string())
-    );
+    assert!(text.contains('2') && text.contains(&PROTOCOL_VERSION.to_string()));
     // A stop has read the same since version 2; version 1 and a newer build's are refused.
     let mut bytes = codec::encode(&Control::Stop { reason: "x".into() }).unwrap();
     bytes[4..6].copy_from_slice(&2u16.to_le_bytes());

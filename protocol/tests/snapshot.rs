@@ -162,3 +162,52 @@ fn snapshots_that_do_not_fit_their_architecture_are_refused() {
     let dir = std::env::temp_dir().join(format!("mag-snapshot-bad-{}", std::process::id()));
     assert!(matches!(s.save(&dir.join("x.mag")), Err(SnapshotFileError::Invalid { .. })));
 }
+
+/// A gSDE snapshot: `[latent][act]` log standard deviations.
+fn gsde_snapshot(rng: &mut ChaCha8Rng, hidden: Vec<u32>) -> PolicySnapshot {
+    let mut s = random_snapshot(rng, 7, hidden, 3, Activation::Swish);
+    s.head = Head::StateDependent { resample_every: 4, squashed: false };
+    s.log_std = Floats((0..s.latent_width() * 3).map(|_| rng.random_range(-2.0..-0.5)).collect());
+    s.validate().unwrap();
+    s
+}
+
+#[test]
+fn a_gsde_row_holds_the_mean_then_the_last_hidden_layer_in_both_passes() {
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    let s = gsde_snapshot(&mut rng, vec![33, 5]);
+    assert_eq!(s.out_width(), 3 + 5);
+    let n = 37;
+    let obs: Vec<f32> = (0..n * 7).map(|_| rng.random_range(-3.0..3.0)).collect();
+    let mut rows = vec![0.0f32; n * 8];
+    s.head_outputs(&obs, &mut rows, &mut Scratch::default());
+    // The features are the hidden layer the output layer reads: the mean is their affine map.
+    let last = &s.weights[s.parameter_count() - (5 * 3 + 3)..];
+    for (i, row) in rows.chunks(8).enumerate() {
+        let want = reference(&s, &obs[i * 7..(i + 1) * 7]);
+        for j in 0..3 {
+            assert!((f64::from(row[j]) - want[j]).abs() < 1e-5, "row {i} mean {j}");
+            let from_features: f32 = last[15 + j] + (0..5).map(|k| row[3 + k] * last[k * 3 + j]).sum::<f32>();
+            assert!((from_features - row[j]).abs() < 1e-5, "row {i}: {from_features} vs {}", row[j]);
+        }
+    }
+    // The single-observation pass (rows left over from a batch) writes the same row.
+    let mut one = vec![0.0f32; 8];
+    s.head_outputs(&obs[..7], &mut one, &mut Scratch::default());
+    for (a, b) in one.iter().zip(&rows[..8]) {
+        assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+    }
+}
+
+#[test]
+fn a_gsde_head_needs_a_hidden_layer_and_a_matrix_of_log_stds() {
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let good = gsde_snapshot(&mut rng, vec![6]);
+    let mut s = good.clone();
+    s.log_std.0.truncate(3);
+    assert!(matches!(s.validate(), Err(InvalidSnapshot::Length { what: "log_std", found: 3, expected: 18 })));
+    let mut s = good;
+    s.hidden.clear();
+    s.weights = Floats(vec![0.0; s.parameter_count()]);
+    assert_eq!(s.validate(), Err(InvalidSnapshot::NoFeatures));
+}

@@ -1,12 +1,14 @@
-//! The swish activation x * sigmoid(x) (ML-Agents' default) as one pass over the values.
+//! The swish x * sigmoid(x) (ML-Agents' default) and tanh (SB3's and CleanRL's) activations, each
+//! as one pass over the values.
 //!
 //! burn's `silu` is a sigmoid node and a product: Flex evaluates the sigmoid with the scalar
 //! libm `expf`, and the autodiff graph recomputes it in the backward pass, so a PPO update spent
-//! about a third of its time in `expf` (the issue on learner speed has the profile). Here the value
+//! about a third of its time in `expf` (the issue on learner speed has the profile); its `tanh`
+//! calls libm's `tanhf` (and that `expm1f`), half of a Pendulum PPO run's time. Here the value
 //! and the derivative are computed together, by an exp written so that the loop vectorises, and
-//! the graph holds the linear stand-in `x * d + c` with the constants `d = swish'(x)` and
-//! `c = swish(x) - x * d`: its value is swish(x) and its gradient is swish'(x), which is all a
-//! first-order backward pass asks of it. (The discriminator's gradient penalty differentiates the
+//! the graph holds the linear stand-in `x * d + c` with the constants `d = f'(x)` and
+//! `c = f(x) - x * d`: its value is f(x) and its gradient is f'(x), which is all a first-order
+//! backward pass asks of it. (The discriminator's gradient penalty differentiates the
 //! activation's derivative too; it builds that from burn's own ops, `activation_grad` there.)
 
 use burn::prelude::*;
@@ -49,66 +51,122 @@ fn sigmoid(x: f32) -> f32 {
     if x < 0.0 { e * s } else { s }
 }
 
+/// tanh(x) = sign(x) (1 - e) / (1 + e) with e = exp(-2|x|): no overflow, and within about 1e-7
+/// of the exact value (absolute; relative near 0, where 1 - e cancels, that is what it keeps).
+#[inline(always)]
+fn tanh(x: f32) -> f32 {
+    let e = exp_non_positive(if x < 0.0 { 2.0 * x } else { -2.0 * x });
+    let t = (1.0 - e) / (1.0 + e);
+    // NaN passes through (exp_non_positive maps it to a number), so that non-finite inputs
+    // still show in the loss.
+    if x.is_nan() {
+        x
+    } else if x < 0.0 {
+        -t
+    } else {
+        t
+    }
+}
+
+/// Which function a pass computes.
+#[derive(Clone, Copy)]
+enum Shape {
+    Swish,
+    Tanh,
+}
+
+/// Value and derivative of the activation at `v`.
+#[inline(always)]
+fn value_and_slope(shape: Shape, v: f32) -> (f32, f32) {
+    match shape {
+        Shape::Swish => {
+            let s = sigmoid(v);
+            (v * s, s + v * s * (1.0 - s))
+        }
+        Shape::Tanh => {
+            let t = tanh(v);
+            (t, 1.0 - t * t)
+        }
+    }
+}
+
 /// Swish of `x`, differentiable once.
 pub fn swish(x: Tensor<2>) -> Tensor<2> {
+    activate(Shape::Swish, x)
+}
+
+/// tanh of `x`, differentiable once.
+pub fn tanh_once(x: Tensor<2>) -> Tensor<2> {
+    activate(Shape::Tanh, x)
+}
+
+fn activate(shape: Shape, x: Tensor<2>) -> Tensor<2> {
     let [rows, cols] = x.dims();
     let device = x.device();
     let xs = values(x.clone());
     if !x.is_tracked() {
         let mut y = vec![0.0f32; xs.len()];
-        values_into(&xs, &mut y);
+        values_into(shape, &xs, &mut y);
         return matrix(y, rows, cols, &device);
     }
     let (mut d, mut c) = (vec![0.0f32; xs.len()], vec![0.0f32; xs.len()]);
-    slopes_into(&xs, &mut d, &mut c);
+    slopes_into(shape, &xs, &mut d, &mut c);
     x * matrix(d, rows, cols, &device) + matrix(c, rows, cols, &device)
 }
 
-/// `y = swish(x)`, 8 lanes wide where the CPU has AVX2 (the same IEEE operations either way, so
+/// `y = f(x)`, 8 lanes wide where the CPU has AVX2 (the same IEEE operations either way, so
 /// the same bits: Rust never fuses a multiply and an add on its own).
-fn values_into(xs: &[f32], y: &mut [f32]) {
+fn values_into(shape: Shape, xs: &[f32], y: &mut [f32]) {
     #[inline(always)]
-    fn body(xs: &[f32], y: &mut [f32]) {
-        for (&v, y) in xs.iter().zip(y) {
-            *y = v * sigmoid(v);
+    fn body(shape: Shape, xs: &[f32], y: &mut [f32]) {
+        match shape {
+            Shape::Swish => xs.iter().zip(y).for_each(|(&v, y)| *y = v * sigmoid(v)),
+            Shape::Tanh => xs.iter().zip(y).for_each(|(&v, y)| *y = tanh(v)),
         }
     }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn wide(xs: &[f32], y: &mut [f32]) {
-        body(xs, y)
+    fn wide(shape: Shape, xs: &[f32], y: &mut [f32]) {
+        body(shape, xs, y)
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { wide(xs, y) };
+        return unsafe { wide(shape, xs, y) };
     }
-    body(xs, y)
+    body(shape, xs, y)
 }
 
-/// The slope `d = swish'(x)` and the offset `c = swish(x) - x * d` of the linear stand-in, as
+/// The slope `d = f'(x)` and the offset `c = f(x) - x * d` of the linear stand-in, as
 /// [`values_into`] vectorised.
-fn slopes_into(xs: &[f32], d: &mut [f32], c: &mut [f32]) {
+fn slopes_into(shape: Shape, xs: &[f32], d: &mut [f32], c: &mut [f32]) {
     #[inline(always)]
-    fn body(xs: &[f32], d: &mut [f32], c: &mut [f32]) {
+    fn body<const SWISH: bool>(xs: &[f32], d: &mut [f32], c: &mut [f32]) {
+        let shape = if SWISH { Shape::Swish } else { Shape::Tanh };
         for ((&v, d), c) in xs.iter().zip(d).zip(c) {
-            let s = sigmoid(v);
-            let slope = s + v * s * (1.0 - s);
+            let (y, slope) = value_and_slope(shape, v);
             *d = slope;
-            *c = v * s - v * slope;
+            *c = y - v * slope;
+        }
+    }
+    #[inline(always)]
+    fn either(shape: Shape, xs: &[f32], d: &mut [f32], c: &mut [f32]) {
+        match shape {
+            Shape::Swish => body::<true>(xs, d, c),
+            Shape::Tanh => body::<false>(xs, d, c),
         }
     }
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    fn wide(xs: &[f32], d: &mut [f32], c: &mut [f32]) {
-        body(xs, d, c)
+    fn wide(shape: Shape, xs: &[f32], d: &mut [f32], c: &mut [f32]) {
+        either(shape, xs, d, c)
     }
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { wide(xs, d, c) };
+        return unsafe { wide(shape, xs, d, c) };
     }
-    body(xs, d, c)
+    either(shape, xs, d, c)
 }
 
 /// The implementations [`pass_seconds`] times.
@@ -161,6 +219,32 @@ mod tests {
         assert!(worst_sig < 5e-7, "sigmoid relative error {worst_sig}");
         assert_eq!(sigmoid(200.0), 1.0);
         assert!(sigmoid(-200.0) < 1e-37);
+    }
+
+    #[test]
+    fn tanh_and_its_gradient_match_burns_tanh() {
+        let device = Device::flex().autodiff();
+        let xs: Vec<f32> = (0..64 * 8).map(|i| (i as f32 - 256.0) * 0.07).collect();
+        let weights: Vec<f32> = (0..64 * 8).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect();
+        let run = |f: &dyn Fn(Tensor<2>) -> Tensor<2>| {
+            let x = matrix(xs.clone(), 64, 8, &device).require_grad();
+            let w = matrix(weights.clone(), 64, 8, &device);
+            let y = f(x.clone().mul_scalar(0.5));
+            let grads = (y.clone() * w).sum().backward();
+            (values(y), values(x.grad(&grads).expect("x has a gradient")))
+        };
+        let (y, g) = run(&tanh_once);
+        let (y_ref, g_ref) = run(&|x| x.tanh());
+        let worst = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        assert!(worst(&y, &y_ref) < 2e-6, "value {}", worst(&y, &y_ref));
+        assert!(worst(&g, &g_ref) < 2e-6, "gradient {}", worst(&g, &g_ref));
+        let half: Vec<f32> = xs.iter().map(|v| v * 0.5).collect();
+        let plain = values(tanh_once(matrix(half, 64, 8, &device.clone().inner())));
+        assert!(worst(&plain, &y) < 2e-6, "untracked against tracked {}", worst(&plain, &y));
+        for (x, want) in [(0.0f32, 0.0f32), (30.0, 1.0), (-30.0, -1.0), (1e-3, 1e-3)] {
+            assert!((tanh(x) - want).abs() < 1e-7, "tanh({x}) = {}", tanh(x));
+        }
+        assert!(tanh(f32::NAN).is_nan());
     }
 
     #[test]
