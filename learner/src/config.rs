@@ -298,9 +298,20 @@ pub struct SacConfig {
     /// Target entropy per action; the target is `target_entropy_scale * act_dim`. Default -1
     /// (i.e. -|A|).
     pub target_entropy_scale: f64,
-    /// Bounds of the actor's log standard deviation before squashing. Default [-5, 2].
+    /// Bounds of the actor's log standard deviation before squashing (Gaussian exploration).
+    /// Default [-5, 2].
     pub log_std_min: f32,
     pub log_std_max: f32,
+    /// `gaussian` (a log-std output layer, CleanRL) or `gsde` (SB3's SAC `use_sde`: noise
+    /// phi(s) W squashed by tanh, W from a learned `[features][actions]` log-std matrix; one W
+    /// drawn per gradient step for the whole minibatch, as SB3). Default `gaussian`.
+    pub exploration: ExplorationNoise,
+    /// With gSDE, steps of an environment between redraws of its noise matrix; 0 keeps it for
+    /// the episode (always redrawn at an episode start). Default 4.
+    pub gsde_resample_every: u32,
+    /// With gSDE, the initial value of every entry of the log-std matrix. Default -3 (SB3's
+    /// SAC).
+    pub gsde_init_log_std: f32,
     /// Adam epsilon. Default 1e-8.
     pub adam_epsilon: f64,
     /// Normalise observations with running statistics (updated as transitions arrive; stored
@@ -335,6 +346,9 @@ impl Default for SacConfig {
             target_entropy_scale: -1.0,
             log_std_min: -5.0,
             log_std_max: 2.0,
+            exploration: ExplorationNoise::Gaussian,
+            gsde_resample_every: 4,
+            gsde_init_log_std: -3.0,
             adam_epsilon: 1e-8,
             normalize: true,
             obs_clip: 5.0,
@@ -376,6 +390,9 @@ impl SacConfig {
         )?;
         check(self.obs_clip.is_finite() && self.obs_clip > 0.0, &f("obs_clip"), || {
             "must be positive".into()
+        })?;
+        check((-20.0..=2.0).contains(&self.gsde_init_log_std), &f("gsde_init_log_std"), || {
+            "is not in [-20, 2]".into()
         })?;
         check(self.max_nonfinite >= 1, &f("max_nonfinite"), || "must be at least 1".into())?;
         self.actor.validate(&f("actor"))?;

@@ -20,3 +20,4 @@ pub mod segment;
 pub mod service;
 pub mod state;
 pub mod trainer;
+pub mod twin_q;

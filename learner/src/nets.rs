@@ -160,7 +160,8 @@ pub fn grad_norm(grads: &GradientsParams, params: &[(ParamId, usize)]) -> f64 {
         .map(|&(id, rank)| match rank {
             1 => grad_sq_sum::<1>(grads, id),
             2 => grad_sq_sum::<2>(grads, id),
-            _ => unreachable!("the learners' networks hold only rank-1 and rank-2 parameters"),
+            3 => grad_sq_sum::<3>(grads, id),
+            _ => unreachable!("the learners' networks hold parameters of rank 1 to 3"),
         })
         .sum::<f64>()
         .sqrt()
@@ -177,7 +178,8 @@ pub fn clip_grad_norm(grads: &mut GradientsParams, params: &[(ParamId, usize)], 
         match rank {
             1 => scale_grad::<1>(grads, id, factor),
             2 => scale_grad::<2>(grads, id, factor),
-            _ => unreachable!("the learners' networks hold only rank-1 and rank-2 parameters"),
+            3 => scale_grad::<3>(grads, id, factor),
+            _ => unreachable!("the learners' networks hold parameters of rank 1 to 3"),
         }
     }
 }

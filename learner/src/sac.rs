@@ -1,6 +1,7 @@
-//! Soft actor-critic: twin Q networks with Polyak-averaged targets, a tanh-squashed Gaussian
-//! actor with a state-dependent log-std and the log-det correction, automatic entropy tuning
-//! towards -|A|, uniform random actions during warm-up (CleanRL / SB3 semantics).
+//! Soft actor-critic: twin Q networks (batched as one, `twin_q`) with Polyak-averaged targets, a
+//! tanh-squashed Gaussian actor with a state-dependent log-std (an output layer, or gSDE's noise
+//! from the features) and the log-det correction, automatic entropy tuning towards -|A|, uniform
+//! random actions during warm-up (CleanRL / SB3 semantics).
 
 use burn::module::{Module, Param};
 use burn::nn::Linear;
@@ -8,18 +9,19 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use mag_protocol::checkpoint::Checkpoint;
 use mag_protocol::floats::Floats;
-use mag_protocol::snapshot::{Head, PolicySnapshot};
+use mag_protocol::snapshot::{Head, PolicySnapshot, SDE_VARIANCE_EPS};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::SacConfig;
+use crate::config::{ExplorationNoise, SacConfig};
 use crate::error::LearnerError;
 use crate::nets::{self, LN_2PI, Mlp, matrix, values};
 use crate::nonfinite::NonFinite;
 use crate::normalizer::Normalizer;
 use crate::replay::Replay;
 use crate::state;
+use crate::twin_q::TwinQ;
 
 /// Keeps log(1 - tanh(u)^2) finite at saturation.
 const SQUASH_EPS: f32 = 1e-6;
@@ -28,19 +30,10 @@ const SQUASH_EPS: f32 = 1e-6;
 pub struct SacActor {
     pub body: Mlp,
     pub mean: Linear,
-    pub log_std: Linear,
-}
-
-#[derive(Module, Debug)]
-pub struct QNet {
-    pub body: Mlp,
-    pub out: Linear,
-}
-
-#[derive(Module, Debug)]
-pub struct Critics {
-    pub q1: QNet,
-    pub q2: QNet,
+    /// The log-std output layer (Gaussian exploration).
+    pub log_std: Option<Linear>,
+    /// gSDE's log-std matrix `[features][actions]`, row-major.
+    pub sde_log_std: Option<Param<Tensor<1>>>,
 }
 
 #[derive(Module, Debug)]
@@ -48,36 +41,43 @@ pub struct Temperature {
     pub log_alpha: Param<Tensor<1>>,
 }
 
-impl QNet {
-    fn new(cfg: &SacConfig, inputs: usize, device: &Device) -> Self {
-        let body = Mlp::new(inputs, &cfg.critic, device);
-        let out = nets::linear(body.out_dim(), 1, cfg.critic.init, 1.0, device);
-        Self { body, out }
-    }
-
-    fn forward(&self, obs: Tensor<2>, act: Tensor<2>, cfg: &SacConfig) -> Tensor<2> {
-        self.out.forward(self.body.forward(Tensor::cat(vec![obs, act], 1), cfg.critic.activation))
-    }
-}
-
-impl Critics {
-    fn min_q(&self, obs: Tensor<2>, act: Tensor<2>, cfg: &SacConfig) -> Tensor<2> {
-        let q1 = self.q1.forward(obs.clone(), act.clone(), cfg);
-        q1.min_pair(self.q2.forward(obs, act, cfg))
-    }
+/// Both critics' values `[2, B, 1]` of observations and actions.
+fn twin_q(critics: &TwinQ, obs: Tensor<2>, act: Tensor<2>, cfg: &SacConfig) -> Tensor<3> {
+    critics.forward(Tensor::cat(vec![obs, act], 1), cfg.critic.activation)
 }
 
 impl SacActor {
-    /// Squashed action and its log-probability `[B, 1]` for standard-normal noise `eps`.
+    /// Squashed action and its log-probability `[B, 1]` for standard-normal noise `eps`: `[B, A]`
+    /// with a log-std layer, one `[features * A]` matrix for the whole batch with gSDE.
     fn sample(&self, obs: Tensor<2>, eps: Tensor<2>, cfg: &SacConfig) -> (Tensor<2>, Tensor<2>) {
         let h = self.body.forward(obs, cfg.actor.activation);
         let mean = self.mean.forward(h.clone());
-        let (lo, hi) = (cfg.log_std_min, cfg.log_std_max);
-        let log_std =
-            self.log_std.forward(h).tanh().add_scalar(1.0).mul_scalar(0.5 * (hi - lo)).add_scalar(lo);
-        let u = mean + log_std.clone().exp() * eps.clone();
+        let (z, log_std, u) = match (&self.log_std, &self.sde_log_std) {
+            (Some(layer), _) => {
+                let (lo, hi) = (cfg.log_std_min, cfg.log_std_max);
+                let log_std =
+                    layer.forward(h).tanh().add_scalar(1.0).mul_scalar(0.5 * (hi - lo)).add_scalar(lo);
+                let u = mean + log_std.clone().exp() * eps.clone();
+                (eps, log_std, u)
+            }
+            (None, Some(sde)) => {
+                // noise = phi (exp(log_std) * eps), phi without gradient (SB3's default); its
+                // marginal's variance phi^2 exp(2 log_std) + eps.
+                let [_, latent] = h.dims();
+                let ad = mean.dims()[1];
+                let phi = h.detach();
+                let ls = sde.val();
+                let w = (ls.clone().exp() * eps.reshape([latent * ad])).reshape([latent, ad]);
+                let noise = phi.clone().matmul(w);
+                let var = phi.powi_scalar(2).matmul(ls.mul_scalar(2.0).exp().reshape([latent, ad]));
+                let log_std = var.add_scalar(SDE_VARIANCE_EPS).log().mul_scalar(0.5);
+                let z = noise.clone() / log_std.clone().exp();
+                (z, log_std, mean + noise)
+            }
+            (None, None) => unreachable!("an actor has a log-std layer or a gSDE matrix"),
+        };
         let a = u.tanh();
-        let gauss = eps.powi_scalar(2).mul_scalar(-0.5) - log_std - 0.5 * LN_2PI;
+        let gauss = z.powi_scalar(2).mul_scalar(-0.5) - log_std - 0.5 * LN_2PI;
         let correction = a.clone().powi_scalar(2).neg().add_scalar(1.0 + SQUASH_EPS).log();
         (a, (gauss - correction).sum_dim(1))
     }
@@ -135,8 +135,8 @@ pub struct Sac {
     act_dim: usize,
     device: Device,
     actor: SacActor,
-    critics: Critics,
-    targets: Critics,
+    critics: TwinQ,
+    targets: TwinQ,
     temperature: Temperature,
     actor_optim: ModuleOptimizer,
     q_optim: ModuleOptimizer,
@@ -149,39 +149,25 @@ pub struct Sac {
     rng: ChaCha8Rng,
 }
 
-fn polyak_linear(target: &mut Linear, online: &Linear, tau: f32) {
-    let w = online.weight.val().inner();
-    target.weight = target.weight.clone().map(|t| t.mul_scalar(1.0 - tau) + w.mul_scalar(tau));
-    if let (Some(tb), Some(ob)) = (target.bias.as_mut(), online.bias.as_ref()) {
-        let b = ob.val().inner();
-        *tb = tb.clone().map(|t| t.mul_scalar(1.0 - tau) + b.mul_scalar(tau));
-    }
-}
-
-fn polyak_q(target: &mut QNet, online: &QNet, tau: f32) {
-    for (t, o) in target.body.layers.iter_mut().zip(&online.body.layers) {
-        polyak_linear(t, o, tau);
-    }
-    polyak_linear(&mut target.out, &online.out, tau);
-}
-
 impl Sac {
     pub fn new(cfg: SacConfig, obs_dim: usize, act_dim: usize, seed: u64) -> Result<Self, LearnerError> {
         cfg.validate("sac")?;
         let ((actor, critics, temperature), device) = nets::seeded(seed, |device| {
             let body = Mlp::new(obs_dim, &cfg.actor, device);
             let w = body.out_dim();
+            let gsde = cfg.exploration == ExplorationNoise::Gsde;
             let actor = SacActor {
                 body,
                 mean: nets::linear(w, act_dim, cfg.actor.init, 1.0, device),
-                log_std: nets::linear(w, act_dim, cfg.actor.init, 1.0, device),
+                log_std: (!gsde).then(|| nets::linear(w, act_dim, cfg.actor.init, 1.0, device)),
+                sde_log_std: gsde
+                    .then(|| Param::from_tensor(Tensor::full([w * act_dim], cfg.gsde_init_log_std, device))),
             };
-            let critics = Critics {
-                q1: QNet::new(&cfg, obs_dim + act_dim, device),
-                q2: QNet::new(&cfg, obs_dim + act_dim, device),
-            };
+            // The actor's parameters are drawn first, the critics' after.
+            let actor = nets::materialized(actor);
+            let critics = TwinQ::new(obs_dim + act_dim, &cfg.critic, device);
             let log_alpha = Param::from_tensor(Tensor::full([1], cfg.init_alpha.ln() as f32, device));
-            (nets::materialized(actor), nets::materialized(critics), Temperature { log_alpha })
+            (actor, critics, Temperature { log_alpha })
         });
         let adam = |eps: f64| AdamConfig::new().with_epsilon(eps as f32).init();
         Ok(Self {
@@ -274,8 +260,15 @@ impl Sac {
             return Err(LearnerError::Shape { what: "replay transitions", found: len, expected: bs });
         }
         let indices: Vec<usize> = (0..bs).map(|_| self.rng.random_range(0..len)).collect();
-        let eps_next = self.normals(bs * ad);
-        let eps = self.normals(bs * ad);
+        // gSDE: one noise matrix per gradient step, for the target's actions and the actor's
+        // alike (SB3 resets the noise once per step).
+        let (eps_next, eps, rows) = match self.cfg.exploration {
+            ExplorationNoise::Gaussian => (self.normals(bs * ad), self.normals(bs * ad), bs),
+            ExplorationNoise::Gsde => {
+                let e = self.normals(self.actor.body.out_dim() * ad);
+                (e.clone(), e, self.actor.body.out_dim())
+            }
+        };
         let b = self.replay.gather(&indices);
         let (mut obs_n, mut next_n) = (Vec::new(), Vec::new());
         self.normalizer.normalize_into(&b.obs, &mut obs_n);
@@ -289,8 +282,8 @@ impl Sac {
         let base = self.device.clone().inner();
         let plain_actor = self.actor.valid();
         let next = matrix(next_n, bs, od, &base);
-        let (a_next, logp_next) = plain_actor.sample(next.clone(), matrix(eps_next, bs, ad, &base), cfg);
-        let q_next = values(self.targets.min_q(next, a_next, cfg));
+        let (a_next, logp_next) = plain_actor.sample(next.clone(), matrix(eps_next, rows, ad, &base), cfg);
+        let q_next = values(TwinQ::min(twin_q(&self.targets, next, a_next, cfg)));
         let logp_next = values(logp_next);
         let y: Vec<f32> = (0..bs)
             .map(|i| {
@@ -302,10 +295,10 @@ impl Sac {
         let obs = matrix(obs_n, bs, od, d);
         let act = matrix(b.actions, bs, ad, d);
         let y = matrix(y, bs, 1, d);
-        let q1 = self.critics.q1.forward(obs.clone(), act.clone(), cfg);
-        let q2 = self.critics.q2.forward(obs.clone(), act, cfg);
-        stats.q_mean = f64::from(q1.clone().mean().into_scalar::<f32>());
-        let q_loss = (q1 - y.clone()).powi_scalar(2).mean() + (q2 - y).powi_scalar(2).mean();
+        let q = twin_q(&self.critics, obs.clone(), act, cfg);
+        stats.q_mean = f64::from(TwinQ::first(q.clone()).mean().into_scalar::<f32>());
+        // The sum of both networks' mean squared errors.
+        let q_loss = (q - y.unsqueeze_dim::<3>(0)).powi_scalar(2).mean().mul_scalar(2.0);
         let q_loss_v = f64::from(q_loss.clone().into_scalar::<f32>());
         let grads = GradientsParams::from_grads(q_loss.backward(), &self.critics);
         let norm = nets::grad_norm(&grads, &self.q_params);
@@ -318,9 +311,9 @@ impl Sac {
 
         // Actor: maximise min Q - alpha log pi through frozen critics.
         let cfg = &self.cfg;
-        let (a_pi, logp) = self.actor.sample(obs.clone(), matrix(eps, bs, ad, d), cfg);
+        let (a_pi, logp) = self.actor.sample(obs.clone(), matrix(eps, rows, ad, d), cfg);
         let frozen = self.critics.clone().no_grad();
-        let q_pi = frozen.min_q(obs, a_pi, cfg);
+        let q_pi = TwinQ::min(twin_q(&frozen, obs, a_pi, cfg));
         let actor_loss = (logp.clone().mul_scalar(alpha) - q_pi).mean();
         let actor_loss_v = f64::from(actor_loss.clone().into_scalar::<f32>());
         let mean_logp = f64::from(logp.mean().into_scalar::<f32>());
@@ -345,8 +338,7 @@ impl Sac {
         }
 
         let tau = cfg.tau as f32;
-        polyak_q(&mut self.targets.q1, &self.critics.q1, tau);
-        polyak_q(&mut self.targets.q2, &self.critics.q2, tau);
+        self.targets.polyak(&self.critics, tau);
         self.counters.nonfinite.good();
         self.counters.updates += 1;
         self.counters.policy_version += 1;
@@ -354,7 +346,7 @@ impl Sac {
     }
 
     /// The actor as a protocol snapshot with a squashed head: mean and log-std in one output
-    /// layer.
+    /// layer, or with gSDE the mean layer and the log-std matrix.
     pub fn snapshot(&self) -> Result<PolicySnapshot, LearnerError> {
         if !nets::all_finite(&self.actor) {
             return Err(LearnerError::NonFiniteWeights);
@@ -363,28 +355,42 @@ impl Sac {
         for l in &self.actor.body.layers {
             nets::layer_values(l, &mut weights);
         }
-        // Output layer [inputs][2 * act_dim]: each row is the mean row then the log-std row.
-        let (mut m, mut s) = (Vec::new(), Vec::new());
-        nets::layer_values(&self.actor.mean, &mut m);
-        nets::layer_values(&self.actor.log_std, &mut s);
-        let (ad, inputs) = (self.act_dim, self.actor.body.out_dim());
-        for r in 0..=inputs {
-            // Row `inputs` is the bias.
-            weights.extend_from_slice(&m[r * ad..(r + 1) * ad]);
-            weights.extend_from_slice(&s[r * ad..(r + 1) * ad]);
-        }
+        let ad = self.act_dim;
+        let (head, log_std) = match (&self.actor.log_std, &self.actor.sde_log_std) {
+            (Some(layer), _) => {
+                // Output layer [inputs][2 * act_dim]: each row is the mean row then the log-std row.
+                let (mut m, mut s) = (Vec::new(), Vec::new());
+                nets::layer_values(&self.actor.mean, &mut m);
+                nets::layer_values(layer, &mut s);
+                for r in 0..=self.actor.body.out_dim() {
+                    // Row `inputs` is the bias.
+                    weights.extend_from_slice(&m[r * ad..(r + 1) * ad]);
+                    weights.extend_from_slice(&s[r * ad..(r + 1) * ad]);
+                }
+                let head =
+                    Head::Squashed { log_std_min: self.cfg.log_std_min, log_std_max: self.cfg.log_std_max };
+                (head, Vec::new())
+            }
+            (None, Some(sde)) => {
+                nets::layer_values(&self.actor.mean, &mut weights);
+                let head =
+                    Head::StateDependent { resample_every: self.cfg.gsde_resample_every, squashed: true };
+                (head, values(sde.val()))
+            }
+            (None, None) => unreachable!("an actor has a log-std layer or a gSDE matrix"),
+        };
         Ok(PolicySnapshot {
             version: self.counters.policy_version,
             obs_dim: self.obs_dim as u32,
             act_dim: ad as u32,
             hidden: self.cfg.actor.hidden.clone(),
             activation: self.cfg.actor.activation,
-            head: Head::Squashed { log_std_min: self.cfg.log_std_min, log_std_max: self.cfg.log_std_max },
+            head,
             obs_mean: Floats(self.normalizer.mean()),
             obs_std: Floats(self.normalizer.std()),
             obs_clip: self.normalizer.clip(),
             weights: Floats(weights),
-            log_std: Floats(Vec::new()),
+            log_std: Floats(log_std),
         })
     }
 
@@ -415,8 +421,8 @@ impl Sac {
             config: toml::to_string(&self.cfg).expect("config serialises"),
             sections: vec![
                 ("actor".into(), state::module_bytes(self.actor.clone())?),
-                ("critics".into(), state::module_bytes(self.critics.clone())?),
-                ("targets".into(), state::module_bytes(self.targets.clone())?),
+                ("twin_critics".into(), state::module_bytes(self.critics.clone())?),
+                ("twin_targets".into(), state::module_bytes(self.targets.clone())?),
                 ("temperature".into(), state::module_bytes(self.temperature.clone())?),
                 ("actor_optimizer".into(), state::optimizer_bytes(&self.actor_optim)?),
                 ("q_optimizer".into(), state::optimizer_bytes(&self.q_optim)?),
@@ -438,11 +444,12 @@ impl Sac {
         state::same("action size", st.act_dim, act_dim)?;
         state::same("actor network", format!("{:?}", saved.actor), format!("{:?}", cfg.actor))?;
         state::same("critic network", format!("{:?}", saved.critic), format!("{:?}", cfg.critic))?;
+        state::same("exploration", format!("{:?}", saved.exploration), format!("{:?}", cfg.exploration))?;
         state::same("replay capacity", saved.buffer_size, cfg.buffer_size)?;
         let mut sac = Self::new(cfg, obs_dim, act_dim, 0)?;
         sac.actor = state::load_module(sac.actor, ck.section("actor")?)?;
-        sac.critics = state::load_module(sac.critics, ck.section("critics")?)?;
-        sac.targets = state::load_module(sac.targets, ck.section("targets")?)?;
+        sac.critics = state::load_module(sac.critics, ck.section("twin_critics")?)?;
+        sac.targets = state::load_module(sac.targets, ck.section("twin_targets")?)?;
         sac.temperature = state::load_module(sac.temperature, ck.section("temperature")?)?;
         sac.actor_optim = state::load_optimizer(sac.actor_optim, ck.section("actor_optimizer")?)?;
         sac.q_optim = state::load_optimizer(sac.q_optim, ck.section("q_optimizer")?)?;

@@ -1,8 +1,9 @@
 //! SAC learner: the squashed snapshot matches burn, updates run and checkpoints round-trip.
 
-use mag_learner::config::{NetConfig, SacConfig};
+use mag_learner::config::{ExplorationNoise, NetConfig, SacConfig};
 use mag_learner::sac::Sac;
-use mag_protocol::snapshot::{Activation, Scratch};
+use mag_protocol::exploration::Exploration;
+use mag_protocol::snapshot::{Activation, Head, Scratch};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -103,4 +104,62 @@ fn a_checkpoint_restores_every_network_and_the_replay() {
     other.critic.hidden = vec![64, 64];
     let e = Sac::resume(other, OD, AD, &ck).err().unwrap().to_string();
     assert!(e.contains("critic network"), "{e}");
+}
+
+fn gsde() -> SacConfig {
+    SacConfig { exploration: ExplorationNoise::Gsde, gsde_resample_every: 3, ..cfg() }
+}
+
+#[test]
+fn a_gsde_actor_exports_the_burn_forward_pass_and_samples_within_bounds() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut sac = Sac::new(gsde(), OD, AD, 3).unwrap();
+    fill(&mut sac, &mut rng, 100);
+    for _ in 0..20 {
+        let st = sac.update().unwrap();
+        assert!(st.q_loss.is_finite() && st.entropy.is_finite(), "{st:?}");
+    }
+    let snap = sac.snapshot().unwrap();
+    snap.validate().unwrap();
+    assert_eq!(snap.head, Head::StateDependent { resample_every: 3, squashed: true });
+    assert_eq!(snap.log_std.len(), 32 * AD);
+    let obs: Vec<f32> = (0..64 * OD).map(|_| rng.random_range(-5.0..5.0)).collect();
+    let burn = sac.mean_actions(&obs);
+    let mut ours = vec![0.0; 64 * AD];
+    snap.mean_actions(&obs, &mut ours, &mut Scratch::default());
+    let worst = burn.iter().zip(&ours).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "largest difference {worst}");
+    let mut raw = vec![0.0; snap.out_width()];
+    let mut exploration = Exploration::new();
+    for o in obs.chunks(OD) {
+        snap.head_outputs(o, &mut raw, &mut Scratch::default());
+        let mut a = [0.0; AD];
+        let lp = exploration.sample(&snap, 0, &raw, &mut a, &mut rng);
+        assert!(a.iter().all(|v| v.abs() < 1.0));
+        assert!((snap.log_prob(&raw, &a) - lp).abs() < 1e-3, "{} vs {lp}", snap.log_prob(&raw, &a));
+    }
+}
+
+#[test]
+fn both_explorations_learn_the_best_action_of_a_bandit() {
+    // Reward -(a_0 - 0.3)^2 on random actions: the actor's deterministic first action moves to
+    // 0.3.
+    for c in [cfg(), gsde()] {
+        let mut rng = ChaCha8Rng::seed_from_u64(6);
+        let mut sac =
+            Sac::new(SacConfig { learning_rate: 1e-3, q_learning_rate: 1e-3, ..c.clone() }, OD, AD, 3)
+                .unwrap();
+        fill(&mut sac, &mut rng, 500);
+        let obs: Vec<f32> = (0..32 * OD).map(|_| rng.random_range(-3.0..3.0)).collect();
+        let miss = |sac: &Sac| {
+            let a = sac.mean_actions(&obs);
+            a.chunks(AD).map(|a| (a[0] - 0.3).abs()).sum::<f32>() / 32.0
+        };
+        let before = miss(&sac);
+        for _ in 0..400 {
+            sac.update().unwrap();
+        }
+        let after = miss(&sac);
+        assert!(after < 0.1 && after < before, "{:?}: |a_0 - 0.3| from {before} to {after}", c.exploration);
+    }
 }
