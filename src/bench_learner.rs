@@ -6,7 +6,7 @@ use std::time::Instant;
 use mag_discriminator::config::GailConfig;
 use mag_discriminator::gail::Discriminator;
 use mag_learner::activations;
-use mag_learner::config::{NetConfig, PpoConfig, SacConfig};
+use mag_learner::config::{MemoryConfig, NetConfig, PpoConfig, SacConfig};
 use mag_learner::ppo::{Ppo, Signal};
 use mag_learner::sac::Sac;
 use mag_learner::segment::Segment;
@@ -66,24 +66,30 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
         critic: net,
         ..PpoConfig::default()
     };
-    // 3 passes: the paper's setting; 20: the shipped MAG config's (`configs/runs/mag-scene1.toml`).
-    let pass_counts = [3u32, 20];
+    // 3 passes: the paper's setting; 20: the shipped MAG config's (`configs/runs/mag-scene1.toml`);
+    // and 3 with the paper's memory (256, sequences of 64 steps). Taken in turn in every repeat,
+    // so that the memory's ratio to the feed-forward update is measured under the same load.
+    let memory = MemoryConfig { size: 256, sequence_length: 64 };
+    let variants = [(3u32, None), (20, None), (3, Some(memory))];
     let signals = vec![
         Signal { name: "extrinsic".into(), gamma: 0.9, bootstrap_terminals: false },
         Signal { name: "gail".into(), gamma: 0.99, bootstrap_terminals: true },
     ];
-    let mut ppo_times = vec![Vec::new(); pass_counts.len()];
-    for (times, &epochs) in ppo_times.iter_mut().zip(&pass_counts) {
-        for r in 0..repeats {
-            let cfg = PpoConfig { epochs, ..ppo_cfg.clone() };
+    let mut ppo_times = vec![Vec::new(); variants.len()];
+    for r in 0..repeats {
+        for (times, &(epochs, memory)) in ppo_times.iter_mut().zip(&variants) {
+            let cfg = PpoConfig { epochs, memory, ..ppo_cfg.clone() };
             let mut ppo = Ppo::new(cfg, AUV_OBS_DIM, AUV_ACT_DIM, signals.clone(), r as u64)?;
             let mut seg = segment(&mut rng, 2048);
             let gail: Vec<f32> = (0..2048).map(|t| (t % 13) as f32 * 0.05).collect();
             seg.add_signal(&gail);
+            seg.memory = vec![0.0; memory.map_or(0, |m| m.size as usize)];
             let t0 = Instant::now();
             let st = ppo.update(std::slice::from_ref(&seg))?;
             times.push(t0.elapsed().as_secs_f64());
-            let want = 32 * epochs;
+            // With memory the episodes of 1000 steps are cut into 16 sequences each (15 of 64
+            // steps and one of 40), and the last 48 steps make one more: 33 per pass.
+            let want = if memory.is_some() { 33 * epochs } else { 32 * epochs };
             anyhow::ensure!(st.minibatches == want, "expected {want} minibatches, did {}", st.minibatches);
         }
     }
@@ -149,14 +155,29 @@ pub fn run(repeats: usize) -> anyhow::Result<()> {
     ]);
     // Targets of the learner-speed issue: 0.40 s for 20 passes, the 3-pass update in proportion,
     // and 300 SAC updates per second.
-    for ((times, epochs), target) in ppo_times.into_iter().zip(pass_counts).zip(["<= 0.06", "<= 0.40"]) {
+    let (feed_forward_3, with_memory) = (median(ppo_times[0].clone()), median(ppo_times[2].clone()));
+    for ((times, (epochs, memory)), target) in
+        ppo_times.into_iter().zip(variants).zip(["<= 0.06", "<= 0.40", ""])
+    {
+        let memory = match memory {
+            Some(m) => format!(", memory {} in sequences of {}", m.size, m.sequence_length),
+            None => String::new(),
+        };
         t.add_row(vec![
-            format!("PPO update, buffer 2048, minibatch 64, {epochs} epochs, 2 x 128, two value heads"),
+            format!(
+                "PPO update, buffer 2048, minibatch 64, {epochs} epochs, 2 x 128{memory}, two value heads"
+            ),
             format!("{:.3}", median(times)),
             "s".into(),
             target.into(),
         ]);
     }
+    t.add_row(vec![
+        "PPO update with memory / without, 3 epochs, same run".to_string(),
+        format!("{:.2}", with_memory / feed_forward_3),
+        "x".into(),
+        "<= 3".into(),
+    ]);
     t.add_row(vec![
         "SAC, batch 128, 2 x 256, twin Q + targets + actor + temperature".to_string(),
         format!("{:.0}", median(sac_rates)),

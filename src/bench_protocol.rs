@@ -30,6 +30,7 @@ pub fn policy_2x128(version: u64) -> PolicySnapshot {
         act_dim: AUV_ACT_DIM as u32,
         hidden: vec![128, 128],
         activation: Activation::Tanh,
+        memory: None,
         head: Head::Gaussian,
         obs_mean: Floats(vec![0.0; AUV_OBS_DIM]),
         obs_std: Floats(vec![1.0; AUV_OBS_DIM]),
@@ -62,6 +63,7 @@ fn chunk(steps: usize, seq: u64) -> TrajectoryChunk {
         flags: vec![0; steps],
         final_obs: Floats::default(),
         next_obs: floats(AUV_OBS_DIM),
+        memory: Floats::default(),
     }
 }
 

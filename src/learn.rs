@@ -199,11 +199,13 @@ pub fn deterministic_returns<E: Env>(
     let mut act = vec![0.0; env.act_dim()];
     let mut scratch = Scratch::default();
     let mut returns = Vec::new();
+    let mut memory = vec![0.0; policy.memory_size()];
     for i in 0..episodes {
         env.reset(mag_actor::env::episode_seed(seed, 0, u64::from(i)), &mut obs)?;
+        memory.fill(0.0);
         let mut ret = 0.0;
         loop {
-            policy.mean_action(&obs, &mut act, &mut scratch);
+            policy.mean_action(&obs, &mut memory, &mut act, &mut scratch);
             let s = env.step(&act, &mut obs)?;
             ret += f64::from(s.reward);
             if s.done() {

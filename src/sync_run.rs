@@ -4,8 +4,8 @@
 //! lag: the reference mode for learning checks, benchmarks and exact resume.
 //!
 //! Exact resume: a checkpoint holds the trainer's state plus this run's (sampling RNG, for
-//! every environment its episode number and the actions taken in it so far, and the
-//! environments' exploration noise) and the
+//! every environment its episode number and the actions taken in it so far, the environments'
+//! exploration noise and a recurrent policy's memories) and the
 //! discriminator's. Environments are deterministic, so replaying those actions restores them
 //! bit for bit.
 
@@ -46,6 +46,11 @@ pub struct SyncRun<E: Env> {
     policy_updates: u64,
     scratch: Scratch,
     raw: Vec<f32>,
+    /// Each environment's memory of a recurrent policy (`memory_size` floats), zero at its
+    /// episode starts.
+    memory: Vec<f32>,
+    /// `memory` before the step under way, which the trainer keeps with each segment's start.
+    memory_before: Vec<f32>,
     actions: Vec<f32>,
     obs_before: Vec<f32>,
     state: RunState,
@@ -130,9 +135,29 @@ impl<E: Env> SyncRun<E> {
             }
         };
         let policy = trainer.snapshot()?;
+        let memory = match resumed.as_ref().and_then(|ck| ck.sections.iter().find(|(n, _)| n == "memory")) {
+            Some((_, bytes)) => {
+                let memory: Vec<f32> = bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+                    .context("checkpoint section 'memory'")?
+                    .0;
+                anyhow::ensure!(
+                    memory.len() == k * policy.memory_size(),
+                    "checkpoint section 'memory' holds {} floats, {k} environments of a policy with memory \
+                     size {} need {}",
+                    memory.len(),
+                    policy.memory_size(),
+                    k * policy.memory_size()
+                );
+                memory
+            }
+            // Checkpoints from before memories were kept are of feed-forward policies.
+            None => vec![0.0; k * policy.memory_size()],
+        };
         Ok(Self {
             policy_updates: trainer.learner().updates(),
             raw: vec![0.0; k * policy.out_width()],
+            memory,
+            memory_before: Vec::new(),
             actions: vec![0.0; k * ad],
             obs_before: Vec::with_capacity(k * od),
             scratch: Scratch::default(),
@@ -163,12 +188,14 @@ impl<E: Env> SyncRun<E> {
         let (k, od, ad) = (self.venv.len(), self.venv.obs_dim(), self.venv.act_dim());
         self.obs_before.clear();
         self.obs_before.extend_from_slice(self.venv.obs());
+        self.memory_before.clear();
+        self.memory_before.extend_from_slice(&self.memory);
         if self.trainer.warming_up() {
             for a in &mut self.actions {
                 *a = self.state.rng.random_range(-1.0..1.0);
             }
         } else {
-            self.policy.head_outputs(&self.obs_before, &mut self.raw, &mut self.scratch);
+            self.policy.head_outputs(&self.obs_before, &mut self.memory, &mut self.raw, &mut self.scratch);
             let ow = self.policy.out_width();
             for i in 0..k {
                 self.exploration.sample(
@@ -181,6 +208,7 @@ impl<E: Env> SyncRun<E> {
             }
         }
         self.venv.step(&self.actions)?;
+        let ms = self.policy.memory_size();
         for i in 0..k {
             let step = self.venv.steps()[i];
             let action = &self.actions[i * ad..(i + 1) * ad];
@@ -200,11 +228,13 @@ impl<E: Env> SyncRun<E> {
                     flags,
                     final_obs: self.venv.final_obs(i),
                     next_obs: &self.venv.obs()[i * od..(i + 1) * od],
+                    memory: &self.memory_before[i * ms..(i + 1) * ms],
                 },
             )?;
             let pos = &mut self.state.positions[i];
             if step.done() {
                 self.exploration.episode_ended(i);
+                self.memory[i * ms..(i + 1) * ms].fill(0.0);
                 *pos = (self.venv.episode(i), Vec::new());
             } else {
                 pos.1.extend_from_slice(action);
@@ -263,6 +293,11 @@ impl<E: Env> SyncRun<E> {
             bincode::serde::encode_to_vec(&self.exploration, bincode::config::standard())
                 .context("encoding the exploration noise")?,
         ));
+        ck.sections.push((
+            "memory".into(),
+            bincode::serde::encode_to_vec(&self.memory, bincode::config::standard())
+                .context("encoding the memories")?,
+        ));
         Ok(Some(dir.save(&ck)?))
     }
 }
@@ -270,7 +305,7 @@ impl<E: Env> SyncRun<E> {
 #[cfg(test)]
 mod tests {
     use mag_actor::pendulum::{Pendulum, PendulumConfig};
-    use mag_learner::config::{ExplorationNoise, NetConfig};
+    use mag_learner::config::{ExplorationNoise, MemoryConfig, NetConfig};
 
     use super::*;
 
@@ -309,11 +344,18 @@ mod tests {
     #[test]
     fn a_resumed_ppo_run_reaches_exactly_the_weights_of_the_uninterrupted_one() {
         // gSDE's noise is redrawn every 7 steps: the checkpoint falls inside an interval, so the
-        // resumed run must continue with the saved noise to match.
-        for exploration in [ExplorationNoise::Gaussian, ExplorationNoise::Gsde] {
+        // resumed run must continue with the saved noise to match. With memory it falls inside
+        // episodes, whose memories the resumed run must continue from.
+        let memory = Some(MemoryConfig { size: 16, sequence_length: 8 });
+        for (exploration, memory) in [
+            (ExplorationNoise::Gaussian, None),
+            (ExplorationNoise::Gsde, None),
+            (ExplorationNoise::Gaussian, memory),
+        ] {
             let mut cfg = small_ppo();
             cfg.ppo.exploration = exploration;
             cfg.ppo.gsde_resample_every = 7;
+            cfg.ppo.memory = memory;
             let mut straight = SyncRun::new(&cfg, pendulums(2), None, None).unwrap();
             run_updates(&mut straight, 6);
 
@@ -328,7 +370,7 @@ mod tests {
             let mut resumed = SyncRun::new(&cfg, pendulums(2), None, Some(ckdir(&dir, &cfg))).unwrap();
             assert_eq!(resumed.trainer().learner().updates(), 3);
             run_updates(&mut resumed, 6);
-            assert_eq!(resumed.policy().weights, straight.policy().weights, "{exploration:?}");
+            assert_eq!(resumed.policy().weights, straight.policy().weights, "{exploration:?} {memory:?}");
             assert_eq!(resumed.policy().log_std, straight.policy().log_std);
             assert_eq!(resumed.policy().obs_mean, straight.policy().obs_mean);
             assert_eq!(resumed.trainer().episodes(), straight.trainer().episodes());

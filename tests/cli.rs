@@ -173,6 +173,7 @@ fn eval_takes_a_policy_file_and_refuses_one_of_another_shape() {
             act_dim: 2,
             hidden: vec![8],
             activation: Activation::Tanh,
+            memory: None,
             head: Head::Gaussian,
             obs_mean: Floats(vec![0.0; obs_dim as usize]),
             obs_std: Floats(vec![1.0; obs_dim as usize]),

@@ -532,6 +532,7 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_or_discrimi
             flags: vec![0],
             final_obs: Floats(vec![]),
             next_obs: Floats(vec![0.0; 23]),
+            memory: Floats::default(),
         };
         p.put(&nan).await.unwrap();
         // A chunk naming actor 78 on actor 77's key, and one of 77's stream numbered a million
@@ -996,6 +997,7 @@ fn a_secure_run_across_three_hosts_refuses_strangers_and_denies_a_role_what_it_m
         act_dim: 2,
         hidden: vec![8],
         activation: Activation::Tanh,
+        memory: None,
         head: Head::Gaussian,
         obs_mean: Floats(vec![0.0; 23]),
         obs_std: Floats(vec![1.0; 23]),

@@ -265,6 +265,7 @@ fn empty_chunk(run: &str, actor: u32, incarnation: u64, env: u32) -> TrajectoryC
         flags: Vec::new(),
         final_obs: Floats::default(),
         next_obs: Floats::default(),
+        memory: Floats::default(),
     }
 }
 
@@ -348,6 +349,8 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
     );
     let (od, ad) = (AUV_OBS_DIM, AUV_ACT_DIM);
     let mut raw = vec![0.0; k * policy.out_width()];
+    // Each environment's memory of a recurrent policy, zero at its episode starts.
+    let mut memory = vec![0.0; k * policy.memory_size()];
     let mut actions = vec![0.0; k * ad];
     let mut scratch = Scratch::default();
     let mut obs_before = Vec::with_capacity(k * od);
@@ -366,7 +369,15 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
             obs_before.clear();
             obs_before.extend_from_slice(life.venv.obs());
             raw.resize(k * policy.out_width(), 0.0);
-            policy.head_outputs(&obs_before, &mut raw, &mut scratch);
+            // A policy with another memory size starts every environment's memory afresh.
+            if memory.len() != k * policy.memory_size() {
+                memory = vec![0.0; k * policy.memory_size()];
+            }
+            let ms = policy.memory_size();
+            for (i, s) in life.streams.iter_mut().enumerate().filter(|(_, s)| s.chunk.flags.is_empty()) {
+                s.chunk.memory = Floats(memory[i * ms..(i + 1) * ms].to_vec());
+            }
+            policy.head_outputs(&obs_before, &mut memory, &mut raw, &mut scratch);
             let ow = policy.out_width();
             for i in 0..k {
                 log_probs[i] = life.exploration.sample(
@@ -396,6 +407,7 @@ pub async fn run(a: ActorSettings, mut shutdown: watch::Receiver<bool>) -> Resul
                 life.running[i] += f64::from(step.reward);
                 if flags != 0 {
                     life.exploration.episode_ended(i);
+                    memory[i * ms..(i + 1) * ms].fill(0.0);
                     c.final_obs.0.extend_from_slice(life.venv.final_obs(i));
                     totals.returns.push(life.running[i]);
                     totals.captures += u64::from(step.terminated && step.reward > 0.0);

@@ -5,11 +5,13 @@ use mag_protocol::snapshot::{PolicySnapshot, Scratch};
 
 use crate::policy::Policy;
 
-/// Acts with the snapshot's mean action (deterministic, as in the tracking tests).
+/// Acts with the snapshot's mean action (deterministic, as in the tracking tests), keeping a
+/// recurrent policy's memory from step to step (zero at every episode start).
 #[derive(Debug, Clone)]
 pub struct SnapshotPolicy {
     name: String,
     snapshot: PolicySnapshot,
+    memory: Vec<f32>,
     scratch: Scratch,
 }
 
@@ -33,7 +35,8 @@ impl SnapshotPolicy {
         act_dim: usize,
     ) -> Result<Self, ShapeMismatch> {
         ShapeMismatch::check(&snapshot, obs_dim, act_dim)?;
-        Ok(Self { name, snapshot, scratch: Scratch::default() })
+        let memory = vec![0.0; snapshot.memory_size()];
+        Ok(Self { name, snapshot, memory, scratch: Scratch::default() })
     }
 }
 
@@ -52,7 +55,11 @@ impl Policy for SnapshotPolicy {
         self.name.clone()
     }
 
+    fn reset(&mut self) {
+        self.memory.fill(0.0);
+    }
+
     fn act(&mut self, obs: &[f32], action: &mut [f32]) {
-        self.snapshot.mean_action(obs, action, &mut self.scratch);
+        self.snapshot.mean_action(obs, &mut self.memory, action, &mut self.scratch);
     }
 }

@@ -22,6 +22,7 @@ fn snapshot(version: u64) -> PolicySnapshot {
         act_dim: AUV_ACT_DIM as u32,
         hidden: vec![8],
         activation: Activation::Tanh,
+        memory: None,
         head: Head::Gaussian,
         obs_mean: Floats(vec![0.0; AUV_OBS_DIM]),
         obs_std: Floats(vec![1.0; AUV_OBS_DIM]),

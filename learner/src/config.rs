@@ -85,6 +85,38 @@ pub enum ExplorationNoise {
     Gsde,
 }
 
+/// The policy's memory (the paper's "memory 256, sequence length 64", ML-Agents' `memory`
+/// section): an LSTM after the policy's hidden layers, where ML-Agents puts it, whose output
+/// the mean (and gSDE's noise) reads. The critic stays feed-forward on the observation: it is
+/// only used by the learner, on the whole buffer, and a recurrent one would double the memory
+/// actors carry and compute for nothing they act on.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MemoryConfig {
+    /// Floats of memory per environment: the LSTM's hidden and cell state together, `size / 2`
+    /// units each (ML-Agents' `memory_size`). Even, 2..=8192. Default 256 (the paper).
+    pub size: u32,
+    /// Steps per training sequence (ML-Agents' `sequence_length`): the buffer is cut into
+    /// sequences of this many steps that never cross an episode end (shorter ones are padded
+    /// and their padding left out of every loss), each starting from the memory its
+    /// environment had there, and gradients flow back through at most this many steps. A
+    /// minibatch is `batch_size / sequence_length` whole sequences. Default 64 (the paper).
+    pub sequence_length: u32,
+}
+
+impl Default for MemoryConfig {
+    fn default() -> Self {
+        Self { size: 256, sequence_length: 64 }
+    }
+}
+
+impl MemoryConfig {
+    /// The LSTM's units.
+    pub fn units(&self) -> usize {
+        self.size as usize / 2
+    }
+}
+
 /// How a scheduled value moves from its start to its end over `max_steps` env steps.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -176,6 +208,9 @@ pub struct PpoConfig {
     pub bc_strength: f64,
     /// Policy network.
     pub policy: NetConfig,
+    /// The policy's memory, `[ppo.memory]`; absent (the default) for a feed-forward policy.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub memory: Option<MemoryConfig>,
     /// Critic network (one value head per reward signal).
     pub critic: NetConfig,
 }
@@ -211,6 +246,7 @@ impl Default for PpoConfig {
             max_nonfinite: 10,
             bc_strength: 0.0,
             policy: NetConfig::default(),
+            memory: None,
             critic: NetConfig::default(),
         }
     }
@@ -261,6 +297,18 @@ impl PpoConfig {
         })?;
         check(positive(self.mean_gain), &f("mean_gain"), || "must be positive".into())?;
         check(self.max_nonfinite >= 1, &f("max_nonfinite"), || "must be at least 1".into())?;
+        if let Some(m) = self.memory {
+            check(m.size.is_multiple_of(2) && (2..=8192).contains(&m.size), &f("memory.size"), || {
+                format!("{} is not an even number in 2..=8192", m.size)
+            })?;
+            check(m.sequence_length >= 1, &f("memory.sequence_length"), || "must be at least 1".into())?;
+            check(self.batch_size.is_multiple_of(m.sequence_length), &f("batch_size"), || {
+                format!(
+                    "{} is not a multiple of memory.sequence_length {}: a minibatch is whole sequences",
+                    self.batch_size, m.sequence_length
+                )
+            })?;
+        }
         self.policy.validate(&f("policy"))?;
         self.critic.validate(&f("critic"))
     }

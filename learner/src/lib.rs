@@ -10,6 +10,7 @@ pub mod activations;
 pub mod config;
 pub mod error;
 pub mod gae;
+pub mod lstm;
 pub mod nets;
 pub mod nonfinite;
 pub mod normalizer;

@@ -14,15 +14,16 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use mag_protocol::checkpoint::Checkpoint;
 use mag_protocol::floats::Floats;
-use mag_protocol::snapshot::{Head, PolicySnapshot, SDE_VARIANCE_EPS};
+use mag_protocol::snapshot::{Head, Memory, PolicySnapshot, SDE_VARIANCE_EPS};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ExplorationNoise, PpoConfig, RatioClip};
+use crate::config::{ExplorationNoise, MemoryConfig, PpoConfig, RatioClip};
 use crate::error::LearnerError;
 use crate::gae::{GaeInput, gae};
+use crate::lstm::Lstm;
 use crate::nets::{self, LN_2PI, Mlp, matrix, values};
 use crate::nonfinite::NonFinite;
 use crate::normalizer::Normalizer;
@@ -46,6 +47,8 @@ pub struct Signal {
 #[derive(Module, Debug)]
 pub struct PpoModel {
     pub policy: Mlp,
+    /// The policy's memory, after its hidden layers (`[ppo.memory]`).
+    pub memory: Option<Lstm>,
     pub mean: Linear,
     /// One value per action; with gSDE one per feature and action, `[features][actions]`
     /// row-major.
@@ -59,19 +62,39 @@ impl PpoModel {
     pub fn new(cfg: &PpoConfig, obs_dim: usize, act_dim: usize, signals: usize, device: &Device) -> Self {
         let policy = Mlp::new(obs_dim, &cfg.policy, device);
         let critic = Mlp::new(obs_dim, &cfg.critic, device);
-        let mean = nets::linear(policy.out_dim(), act_dim, cfg.policy.init, cfg.mean_gain, device);
+        let memory = cfg.memory.map(|m| Lstm::new(policy.out_dim(), m.units(), device));
+        let features = memory.as_ref().map_or(policy.out_dim(), Lstm::units);
+        let mean = nets::linear(features, act_dim, cfg.policy.init, cfg.mean_gain, device);
         let values = nets::linear(critic.out_dim(), signals, cfg.critic.init, 1.0, device);
         let stds = match cfg.exploration {
             ExplorationNoise::Gaussian => act_dim,
-            ExplorationNoise::Gsde => policy.out_dim() * act_dim,
+            ExplorationNoise::Gsde => features * act_dim,
         };
         let log_std = Param::from_tensor(Tensor::full([stds], cfg.init_log_std, device));
-        Self { policy, mean, log_std, critic, values }
+        Self { policy, memory, mean, log_std, critic, values }
     }
 
-    /// Policy means and per-row log standard deviations `[B, A]` for normalised observations.
-    fn policy_forward(&self, cfg: &PpoConfig, obs: Tensor<2>) -> (Tensor<2>, Tensor<2>) {
-        let features = self.policy.forward(obs, cfg.policy.activation);
+    /// The values the mean reads for normalised observations: the hidden layers' output, or
+    /// with memory the LSTM's over `sequences`: `(steps, memories)`, the rows being whole
+    /// sequences of `steps` steps each starting from its row of `memories` (`[S, size]`).
+    fn features(&self, cfg: &PpoConfig, obs: Tensor<2>, sequences: Option<(usize, Tensor<2>)>) -> Tensor<2> {
+        let x = self.policy.forward(obs, cfg.policy.activation);
+        match (&self.memory, sequences) {
+            (Some(lstm), Some((steps, memories))) => lstm.forward(x, steps, memories).0,
+            (None, None) => x,
+            _ => unreachable!("sequences are given exactly to a policy with memory"),
+        }
+    }
+
+    /// Policy means and per-row log standard deviations `[B, A]` for normalised observations
+    /// (with memory: whole sequences, see [`PpoModel::features`]).
+    fn policy_forward(
+        &self,
+        cfg: &PpoConfig,
+        obs: Tensor<2>,
+        sequences: Option<(usize, Tensor<2>)>,
+    ) -> (Tensor<2>, Tensor<2>) {
+        let features = self.features(cfg, obs, sequences);
         let mean = self.mean.forward(features.clone());
         let log_std = self.row_log_std(cfg.exploration, features);
         (mean, log_std)
@@ -200,6 +223,85 @@ pub struct Ppo {
 struct Demos {
     obs: Vec<f32>,
     actions: Vec<f32>,
+    obs_dim: usize,
+    act_dim: usize,
+}
+
+impl Demos {
+    /// `count` expert pairs, normalised, and their actions: random pairs, or with memory
+    /// (`steps` > 1) `count / steps` windows of `steps` consecutive pairs, each to be run from a
+    /// zero memory as ML-Agents' behavioural cloning samples sequences (a window may span the
+    /// end of one demonstration episode and the start of the next).
+    fn sample(
+        &self,
+        rng: &mut ChaCha8Rng,
+        normalizer: &Normalizer,
+        count: usize,
+        steps: usize,
+    ) -> Result<(Vec<f32>, Vec<f32>), LearnerError> {
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let len = self.obs.len() / od;
+        if len < steps {
+            return Err(LearnerError::Shape { what: "demonstration steps", found: len, expected: steps });
+        }
+        let picks: Vec<usize> = if steps == 1 {
+            (0..count).map(|_| rng.random_range(0..len)).collect()
+        } else {
+            (0..count / steps)
+                .flat_map(|_| {
+                    let start = rng.random_range(0..=len - steps);
+                    start..start + steps
+                })
+                .collect()
+        };
+        let (mut raw, mut act) = (Vec::with_capacity(count * od), Vec::with_capacity(count * ad));
+        for &i in &picks {
+            raw.extend_from_slice(&self.obs[i * od..(i + 1) * od]);
+            act.extend_from_slice(&self.actions[i * ad..(i + 1) * ad]);
+        }
+        let mut obs = Vec::with_capacity(count * od);
+        normalizer.normalize_into(&raw, &mut obs);
+        Ok((obs, act))
+    }
+}
+
+/// One minibatch: its rows of [`Rows`], and with memory its sequences as the policy takes them.
+struct Minibatch {
+    rows: Vec<usize>,
+    sequences: Option<PaddedSequences>,
+}
+
+/// Whole sequences padded to `steps` rows each (zero observations after a short one's end,
+/// which cannot reach its earlier steps and are left out of every loss).
+struct PaddedSequences {
+    steps: usize,
+    /// `[S * steps, obs_dim]`, normalised.
+    obs: Vec<f32>,
+    /// `[S, size]`: the memory each sequence starts from.
+    memories: Vec<f32>,
+    lens: Vec<usize>,
+}
+
+impl PaddedSequences {
+    /// The rows of `t` (`[S * steps, ..]`) that are real steps, in order.
+    fn valid(&self, t: Tensor<2>) -> Tensor<2> {
+        if self.lens.iter().all(|&l| l == self.steps) {
+            return t;
+        }
+        let parts =
+            self.lens.iter().enumerate().map(|(j, &l)| t.clone().narrow(0, j * self.steps, l)).collect();
+        Tensor::cat(parts, 0)
+    }
+}
+
+/// A piece of one environment's steps that a policy with memory is trained on as a whole: at
+/// most `sequence_length` steps, never across an episode end.
+struct Sequence {
+    /// Its first row in [`Rows`].
+    row: usize,
+    len: usize,
+    /// The memory its environment had before its first step, under the pre-update policy.
+    memory: Vec<f32>,
 }
 
 /// The buffer turned into training rows.
@@ -210,6 +312,8 @@ struct Rows {
     old_values: Vec<f32>,
     returns: Vec<f32>,
     advantages: Vec<f32>,
+    /// With memory, the buffer's sequences; empty otherwise.
+    sequences: Vec<Sequence>,
 }
 
 impl Ppo {
@@ -263,7 +367,7 @@ impl Ppo {
                 expected: n * self.act_dim,
             });
         }
-        self.demos = Some(Demos { obs, actions });
+        self.demos = Some(Demos { obs, actions, obs_dim: self.obs_dim, act_dim: self.act_dim });
         Ok(())
     }
 
@@ -297,12 +401,14 @@ impl Ppo {
     fn check_segment(&self, s: &Segment) -> Result<(), LearnerError> {
         let n = s.steps();
         let dones = s.flags.iter().filter(|f| **f != 0).count();
-        let checks: [(&'static str, usize, usize); 5] = [
+        let memory = self.cfg.memory.map_or(0, |m| m.size as usize);
+        let checks: [(&'static str, usize, usize); 6] = [
             ("segment obs", s.obs.len(), n * self.obs_dim),
             ("segment actions", s.actions.len(), n * self.act_dim),
             ("segment rewards", s.rewards.len(), n * self.signals.len()),
             ("segment final_obs", s.final_obs.len(), dones * self.obs_dim),
             ("segment next_obs", s.next_obs.len(), self.obs_dim),
+            ("segment memory", s.memory.len(), memory),
         ];
         for (what, found, expected) in checks {
             if found != expected {
@@ -342,8 +448,14 @@ impl Ppo {
         stats.steps = n;
 
         let (od, ad, ns) = (self.obs_dim, self.act_dim, self.signals.len());
-        let mut order: Vec<usize> = (0..n).collect();
-        let per_epoch = n / bs;
+        let (steps, size) = self.cfg.memory.map_or((1, 0), |m| (m.sequence_length as usize, m.size as usize));
+        // The unit of shuffling: a step, or with memory a whole sequence.
+        let (units, per_minibatch) = match self.cfg.memory {
+            Some(m) => (rows.sequences.len(), bs / m.sequence_length as usize),
+            None => (n, bs),
+        };
+        let mut order: Vec<usize> = (0..units).collect();
+        let per_epoch = units / per_minibatch;
         let (mut sum_pl, mut sum_vl, mut sum_kl, mut sum_cf, mut sum_gn, mut sum_bc, mut taken) =
             (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0u32);
         let gsde = self.cfg.exploration == ExplorationNoise::Gsde;
@@ -351,7 +463,8 @@ impl Ppo {
         'epochs: for _ in 0..self.cfg.epochs {
             order.shuffle(&mut self.rng);
             for mb in 0..per_epoch {
-                let idx = &order[mb * bs..(mb + 1) * bs];
+                let batch = self.minibatch(&rows, &order[mb * per_minibatch..(mb + 1) * per_minibatch]);
+                let idx = &batch.rows;
                 let gather = |src: &[f32], w: usize| -> Vec<f32> {
                     let mut out = Vec::with_capacity(idx.len() * w);
                     for &i in idx {
@@ -363,33 +476,43 @@ impl Ppo {
                 // the minibatch: one pass for both rows.
                 let demo = match &self.demos {
                     Some(demos) if bc > 0.0 => {
-                        let len = demos.actions.len() / ad;
-                        let picks: Vec<usize> = (0..bs).map(|_| self.rng.random_range(0..len)).collect();
-                        Some(self.demo_rows(demos, &picks))
+                        Some(demos.sample(&mut self.rng, &self.normalizer, bs, steps)?)
                     }
                     _ => None,
                 };
                 let d = &self.device;
+                let rows_mb = idx.len();
                 let obs_rows = gather(&rows.obs, od);
-                let obs = matrix(obs_rows.clone(), bs, od, d);
-                let act = matrix(gather(&rows.actions, ad), bs, ad, d);
-                let old_lp = matrix(gather(&rows.old_log_probs, ad), bs, ad, d);
-                let old_v = matrix(gather(&rows.old_values, ns), bs, ns, d);
-                let ret = matrix(gather(&rows.returns, ns), bs, ns, d);
-                let adv = matrix(gather(&rows.advantages, 1), bs, 1, d);
+                let obs = matrix(obs_rows.clone(), rows_mb, od, d);
+                let act = matrix(gather(&rows.actions, ad), rows_mb, ad, d);
+                let old_lp = matrix(gather(&rows.old_log_probs, ad), rows_mb, ad, d);
+                let old_v = matrix(gather(&rows.old_values, ns), rows_mb, ns, d);
+                let ret = matrix(gather(&rows.returns, ns), rows_mb, ns, d);
+                let adv = matrix(gather(&rows.advantages, 1), rows_mb, 1, d);
 
                 let m = &self.model;
-                let (policy_in, policy_rows, demo_actions) = match demo {
-                    Some((demo_obs, demo_actions)) => {
-                        ([obs_rows, demo_obs].concat(), 2 * bs, Some(demo_actions))
-                    }
-                    None => (obs_rows, bs, None),
+                // The minibatch's rows as the policy takes them (with memory: its sequences,
+                // padded), then the expert rows.
+                let (first, mut policy_in, mut memories) = match &batch.sequences {
+                    Some(seqs) => (seqs.obs.len() / od, seqs.obs.clone(), seqs.memories.clone()),
+                    None => (rows_mb, obs_rows, Vec::new()),
                 };
-                let features =
-                    m.policy.forward(matrix(policy_in, policy_rows, od, d), self.cfg.policy.activation);
+                let demo_actions = demo.map(|(demo_obs, demo_actions)| {
+                    policy_in.extend_from_slice(&demo_obs);
+                    memories.resize(memories.len() + demo_obs.len() / od / steps * size, 0.0);
+                    demo_actions
+                });
+                let policy_rows = policy_in.len() / od;
+                let sequences =
+                    self.cfg.memory.map(|_| (steps, matrix(memories, policy_rows / steps, size, d)));
+                let features = m.features(&self.cfg, matrix(policy_in, policy_rows, od, d), sequences);
                 let means = m.mean.forward(features.clone());
-                let mean = means.clone().narrow(0, 0, bs);
-                let log_std = m.row_log_std(self.cfg.exploration, features.narrow(0, 0, bs));
+                let own = |t: Tensor<2>| match &batch.sequences {
+                    Some(seqs) => seqs.valid(t.narrow(0, 0, first)),
+                    None => t.narrow(0, 0, first),
+                };
+                let mean = own(means.clone());
+                let log_std = m.row_log_std(self.cfg.exploration, own(features));
                 let mut lp = nets::normal_log_prob(act, mean, log_std.clone());
                 let mut old = old_lp;
                 if self.cfg.ratio_clip == RatioClip::Joint {
@@ -399,7 +522,7 @@ impl Ppo {
                 let width = lp.dims()[1];
                 let log_ratio = lp - old;
                 let ratio = log_ratio.clone().exp();
-                let adv_w = adv.expand([bs, width]);
+                let adv_w = adv.expand([rows_mb, width]);
                 let s1 = ratio.clone() * adv_w.clone();
                 let s2 = ratio.clone().clamp(1.0 - eps, 1.0 + eps) * adv_w;
                 let policy_loss = s1.min_pair(s2).mean().neg();
@@ -419,7 +542,10 @@ impl Ppo {
                     - entropy.mul_scalar(beta);
                 // mean((mu(s_E) - a_E)^2) over the expert pairs.
                 let bc_loss = demo_actions.map(|demo_actions| {
-                    let l = (means.narrow(0, bs, bs) - matrix(demo_actions, bs, ad, d)).powi_scalar(2).mean();
+                    let demo_rows = demo_actions.len() / ad;
+                    let l = (means.narrow(0, first, demo_rows) - matrix(demo_actions, demo_rows, ad, d))
+                        .powi_scalar(2)
+                        .mean();
                     loss = loss.clone() + l.clone().mul_scalar(bc);
                     l
                 });
@@ -482,17 +608,150 @@ impl Ppo {
         Ok(stats)
     }
 
-    /// The normalised observations and the actions of the expert pairs `picks`.
-    fn demo_rows(&self, demos: &Demos, picks: &[usize]) -> (Vec<f32>, Vec<f32>) {
-        let (od, ad, bs) = (self.obs_dim, self.act_dim, picks.len());
-        let (mut raw, mut act) = (Vec::with_capacity(bs * od), Vec::with_capacity(bs * ad));
-        for &i in picks {
-            raw.extend_from_slice(&demos.obs[i * od..(i + 1) * od]);
-            act.extend_from_slice(&demos.actions[i * ad..(i + 1) * ad]);
+    /// One minibatch of `picked` units (steps, or with memory sequences).
+    fn minibatch(&self, rows: &Rows, picked: &[usize]) -> Minibatch {
+        let Some(m) = self.cfg.memory else { return Minibatch { rows: picked.to_vec(), sequences: None } };
+        let (steps, od) = (m.sequence_length as usize, self.obs_dim);
+        let mut padded = PaddedSequences {
+            steps,
+            obs: vec![0.0; picked.len() * steps * od],
+            memories: Vec::with_capacity(picked.len() * m.size as usize),
+            lens: Vec::with_capacity(picked.len()),
+        };
+        let mut idx = Vec::with_capacity(picked.len() * steps);
+        for (j, &q) in picked.iter().enumerate() {
+            let s = &rows.sequences[q];
+            idx.extend(s.row..s.row + s.len);
+            padded.obs[j * steps * od..(j * steps + s.len) * od]
+                .copy_from_slice(&rows.obs[s.row * od..(s.row + s.len) * od]);
+            padded.memories.extend_from_slice(&s.memory);
+            padded.lens.push(s.len);
         }
-        let mut obs = Vec::with_capacity(bs * od);
+        Minibatch { rows: idx, sequences: Some(padded) }
+    }
+
+    /// The policy's means and log standard deviations on the buffer's normalised rows `obs`,
+    /// with memory over its sequences (see [`Ppo::old_policy_on_sequences`]).
+    fn policy_on_buffer(
+        &self,
+        plain: &PpoModel,
+        segments: &[Segment],
+        obs: &[f32],
+    ) -> (Vec<f32>, Vec<f32>, Vec<Sequence>) {
+        match self.cfg.memory {
+            Some(memory) => self.old_policy_on_sequences(plain, segments, obs, memory),
+            None => {
+                let x = matrix(
+                    obs.to_vec(),
+                    obs.len() / self.obs_dim,
+                    self.obs_dim,
+                    &self.device.clone().inner(),
+                );
+                let (mean, log_std) = plain.policy_forward(&self.cfg, x, None);
+                (values(mean), values(log_std), Vec::new())
+            }
+        }
+    }
+
+    /// The log-density of every step's action in `segments` under the current policy, summed
+    /// over action dimensions, as an update evaluates them before its first step (with memory:
+    /// every sequence from the memory it starts from), for comparing with what actors computed.
+    pub fn buffer_log_probs(&self, segments: &[Segment]) -> Result<Vec<f32>, LearnerError> {
+        for s in segments {
+            self.check_segment(s)?;
+        }
+        let mut raw = Vec::new();
+        let mut actions = Vec::new();
+        for s in segments {
+            raw.extend_from_slice(&s.obs);
+            actions.extend_from_slice(&s.actions);
+        }
+        let mut obs = Vec::new();
         self.normalizer.normalize_into(&raw, &mut obs);
-        (obs, act)
+        let (mean, log_std, _) = self.policy_on_buffer(&self.model.valid(), segments, &obs);
+        let per_action = log_densities(&actions, &mean, &log_std);
+        Ok(per_action.chunks(self.act_dim).map(|c| c.iter().sum()).collect())
+    }
+
+    /// The buffer cut into sequences (see [`crate::config::MemoryConfig::sequence_length`]),
+    /// each starting from the memory its environment had there under the pre-update policy: a
+    /// segment's first from the memory it came with, one after an episode end from zeros, any
+    /// other from where the one before it ended. The pass runs round by round, the r-th
+    /// sequence of every segment together. Returns the policy's means and log standard
+    /// deviations for every row, and the sequences.
+    fn old_policy_on_sequences(
+        &self,
+        plain: &PpoModel,
+        segments: &[Segment],
+        obs: &[f32],
+        memory: MemoryConfig,
+    ) -> (Vec<f32>, Vec<f32>, Vec<Sequence>) {
+        let (od, steps, size) = (self.obs_dim, memory.sequence_length as usize, memory.size as usize);
+        let units = memory.units();
+        let n = obs.len() / od;
+        let mut sequences: Vec<Sequence> = Vec::new();
+        let mut chains: Vec<Vec<usize>> = Vec::with_capacity(segments.len());
+        let mut row = 0;
+        for s in segments {
+            let mut chain = Vec::new();
+            let mut t = 0;
+            while t < s.steps() {
+                let start = t;
+                loop {
+                    let done = s.flags[t] != 0;
+                    t += 1;
+                    if done || t - start == steps || t == s.steps() {
+                        break;
+                    }
+                }
+                let memory = if start == 0 {
+                    s.memory.clone()
+                } else if s.flags[start - 1] != 0 {
+                    vec![0.0; size]
+                } else {
+                    Vec::new() // where the sequence before it ends, below
+                };
+                chain.push(sequences.len());
+                sequences.push(Sequence { row: row + start, len: t - start, memory });
+            }
+            row += s.steps();
+            chains.push(chain);
+        }
+        let base = self.device.clone().inner();
+        let lstm = plain.memory.as_ref().expect("a policy with memory has its LSTM");
+        let mut features = vec![0.0f32; n * units];
+        let rounds = chains.iter().map(Vec::len).max().unwrap_or(0);
+        for r in 0..rounds {
+            let batch: Vec<(usize, usize)> =
+                chains.iter().enumerate().filter_map(|(c, chain)| chain.get(r).map(|&q| (c, q))).collect();
+            let mut x = vec![0.0f32; batch.len() * steps * od];
+            let mut starts = Vec::with_capacity(batch.len() * size);
+            for (j, &(_, q)) in batch.iter().enumerate() {
+                let s = &sequences[q];
+                x[j * steps * od..(j * steps + s.len) * od]
+                    .copy_from_slice(&obs[s.row * od..(s.row + s.len) * od]);
+                starts.extend_from_slice(&s.memory);
+            }
+            let hidden =
+                plain.policy.forward(matrix(x, batch.len() * steps, od, &base), self.cfg.policy.activation);
+            let (out, last) = lstm.forward(hidden, steps, matrix(starts, batch.len(), size, &base));
+            let (out, last) = (values(out), values(last));
+            for (j, &(c, q)) in batch.iter().enumerate() {
+                let (at, len) = (sequences[q].row, sequences[q].len);
+                features[at * units..(at + len) * units]
+                    .copy_from_slice(&out[j * steps * units..(j * steps + len) * units]);
+                // Only a sequence cut at full length is followed by one that goes on from it.
+                if let Some(&next) = chains[c].get(r + 1)
+                    && sequences[next].memory.is_empty()
+                {
+                    sequences[next].memory = last[j * size..(j + 1) * size].to_vec();
+                }
+            }
+        }
+        let f = matrix(features, n, units, &base);
+        let mean = values(plain.mean.forward(f.clone()));
+        let log_std = values(plain.row_log_std(self.cfg.exploration, f));
+        (mean, log_std, sequences)
     }
 
     /// Normalised rows, old log-probs and values, and GAE targets, with the buffer statistics.
@@ -515,8 +774,7 @@ impl Ppo {
         let plain = self.model.valid();
         let base = self.device.clone().inner();
         let x = matrix(obs.clone(), n, od, &base);
-        let (mean, log_std) = plain.policy_forward(&self.cfg, x.clone());
-        let (mean, log_std) = (values(mean), values(log_std));
+        let (mean, log_std, sequences) = self.policy_on_buffer(&plain, segments, &obs);
         let old_values = values(plain.values.forward(plain.critic.forward(x, self.cfg.critic.activation)));
         let boot_values = values(
             plain
@@ -527,15 +785,7 @@ impl Ppo {
         for s in segments {
             actions.extend_from_slice(&s.actions);
         }
-        let old_log_probs: Vec<f32> = actions
-            .iter()
-            .zip(&mean)
-            .zip(&log_std)
-            .map(|((a, m), ls)| {
-                let z = (a - m) / ls.exp();
-                -0.5 * z * z - ls - 0.5 * LN_2PI
-            })
-            .collect();
+        let old_log_probs = log_densities(&actions, &mean, &log_std);
 
         let mut returns = vec![0.0f32; n * ns];
         let mut adv_sum = vec![0.0f32; n];
@@ -584,7 +834,7 @@ impl Ppo {
         let var_a = adv_sum.iter().map(|&a| (f64::from(a) - mean_a).powi(2)).sum::<f64>() / n as f64;
         let std_a = var_a.sqrt() + 1e-8;
         let advantages = adv_sum.iter().map(|&a| ((f64::from(a) - mean_a) / std_a) as f32).collect();
-        (Rows { obs, actions, old_log_probs, old_values, returns, advantages }, stats)
+        (Rows { obs, actions, old_log_probs, old_values, returns, advantages, sequences }, stats)
     }
 
     /// The current policy as a protocol snapshot (refused when the weights are not finite).
@@ -594,15 +844,20 @@ impl Ppo {
         }
         let m = &self.model;
         let mut weights = Vec::new();
-        for l in m.policy.layers.iter().chain(std::iter::once(&m.mean)) {
+        for l in &m.policy.layers {
             nets::layer_values(l, &mut weights);
         }
+        if let Some(lstm) = &m.memory {
+            lstm.weight_values(&mut weights);
+        }
+        nets::layer_values(&m.mean, &mut weights);
         Ok(PolicySnapshot {
             version: self.counters.policy_version,
             obs_dim: self.obs_dim as u32,
             act_dim: self.act_dim as u32,
             hidden: self.cfg.policy.hidden.clone(),
             activation: self.cfg.policy.activation,
+            memory: self.cfg.memory.map(|m| Memory { size: m.size }),
             head: match self.cfg.exploration {
                 ExplorationNoise::Gaussian => Head::Gaussian,
                 ExplorationNoise::Gsde => {
@@ -618,25 +873,46 @@ impl Ppo {
     }
 
     /// The burn forward pass of the policy mean on raw observations (normalised here), for
-    /// comparing with the snapshot's pure-Rust pass.
+    /// comparing with the snapshot's pure-Rust pass. With memory the rows are one sequence from
+    /// a zero memory (see [`Ppo::mean_actions_from`]).
     pub fn mean_actions(&self, raw_obs: &[f32]) -> Vec<f32> {
+        let zero = vec![0.0; self.cfg.memory.map_or(0, |m| m.size as usize)];
+        self.mean_actions_from(raw_obs, &zero).0
+    }
+
+    /// [`Ppo::mean_actions`] for a policy with memory: the rows are one sequence of steps from
+    /// `memory`; returns the means and the memory after the last row (empty without memory).
+    pub fn mean_actions_from(&self, raw_obs: &[f32], memory: &[f32]) -> (Vec<f32>, Vec<f32>) {
         let n = raw_obs.len() / self.obs_dim;
+        let plain = self.model.valid();
+        let base = self.device.clone().inner();
+        let x = self.normalised(raw_obs, &base);
+        let hidden = plain.policy.forward(x, self.cfg.policy.activation);
+        let (features, last) = match &plain.memory {
+            Some(lstm) => {
+                let (f, last) = lstm.forward(hidden, n, matrix(memory.to_vec(), 1, memory.len(), &base));
+                (f, values(last))
+            }
+            None => (hidden, Vec::new()),
+        };
+        (values(plain.mean.forward(features)), last)
+    }
+
+    fn normalised(&self, raw_obs: &[f32], device: &Device) -> Tensor<2> {
         let mut obs = Vec::new();
         self.normalizer.normalize_into(raw_obs, &mut obs);
-        let plain = self.model.valid();
-        let x = matrix(obs, n, self.obs_dim, &self.device.clone().inner());
-        values(plain.mean.forward(plain.policy.forward(x, self.cfg.policy.activation)))
+        matrix(obs, raw_obs.len() / self.obs_dim, self.obs_dim, device)
     }
 
     /// The burn log-density of each row of `actions` (summed over action dimensions) given raw
-    /// observations, for comparing with the snapshot's.
+    /// observations, for comparing with the snapshot's; with memory the rows are one sequence
+    /// from a zero memory.
     pub fn log_probs(&self, raw_obs: &[f32], actions: &[f32]) -> Vec<f32> {
         let n = raw_obs.len() / self.obs_dim;
-        let mut obs = Vec::new();
-        self.normalizer.normalize_into(raw_obs, &mut obs);
         let plain = self.model.valid();
         let base = self.device.clone().inner();
-        let (mean, log_std) = plain.policy_forward(&self.cfg, matrix(obs, n, self.obs_dim, &base));
+        let sequences = self.cfg.memory.map(|m| (n, Tensor::zeros([1, m.size as usize], &base)));
+        let (mean, log_std) = plain.policy_forward(&self.cfg, self.normalised(raw_obs, &base), sequences);
         let a = matrix(actions.to_vec(), n, self.act_dim, &base);
         values(nets::normal_log_prob(a, mean, log_std).sum_dim(1))
     }
@@ -683,6 +959,7 @@ impl Ppo {
         state::same("policy network", format!("{:?}", saved.policy), format!("{:?}", cfg.policy))?;
         state::same("critic network", format!("{:?}", saved.critic), format!("{:?}", cfg.critic))?;
         state::same("exploration", format!("{:?}", saved.exploration), format!("{:?}", cfg.exploration))?;
+        state::same("policy memory", format!("{:?}", saved.memory), format!("{:?}", cfg.memory))?;
         let mut ppo = Self::new(cfg, obs_dim, act_dim, signals, 0)?;
         ppo.model = state::load_module(ppo.model, ck.section("model")?)?;
         ppo.optim = state::load_optimizer(adam(&ppo.cfg), ck.section("optimizer")?)?;
@@ -692,6 +969,19 @@ impl Ppo {
         ppo.rng = st.rng;
         Ok(ppo)
     }
+}
+
+/// ln N(a; m, exp(ls)^2) element by element.
+fn log_densities(actions: &[f32], mean: &[f32], log_std: &[f32]) -> Vec<f32> {
+    actions
+        .iter()
+        .zip(mean)
+        .zip(log_std)
+        .map(|((a, m), ls)| {
+            let z = (a - m) / ls.exp();
+            -0.5 * z * z - ls - 0.5 * LN_2PI
+        })
+        .collect()
 }
 
 fn adam(cfg: &PpoConfig) -> ModuleOptimizer {

@@ -385,6 +385,7 @@ impl Sac {
             act_dim: ad as u32,
             hidden: self.cfg.actor.hidden.clone(),
             activation: self.cfg.actor.activation,
+            memory: None,
             head,
             obs_mean: Floats(self.normalizer.mean()),
             obs_std: Floats(self.normalizer.std()),

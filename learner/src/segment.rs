@@ -18,6 +18,8 @@ pub struct Segment {
     pub final_obs: Vec<f32>,
     /// Observation after the last step, to bootstrap from when the episode goes on.
     pub next_obs: Vec<f32>,
+    /// The acting policy's memory before the first step (empty for a policy without memory).
+    pub memory: Vec<f32>,
 }
 
 impl Segment {
@@ -35,6 +37,7 @@ impl Segment {
             flags: c.flags.clone(),
             final_obs: c.final_obs.to_vec(),
             next_obs: c.next_obs.to_vec(),
+            memory: c.memory.to_vec(),
         }
     }
 

@@ -74,7 +74,7 @@ fn exported_snapshot_computes_the_burn_forward_pass_within_1e_5() {
     let obs: Vec<f32> = (0..100 * OD).map(|_| rng.random_range(-10.0..10.0)).collect();
     let burn = ppo.mean_actions(&obs);
     let mut ours = vec![0.0; 100 * AD];
-    snap.mean_actions(&obs, &mut ours, &mut Scratch::default());
+    snap.mean_actions(&obs, &mut [], &mut ours, &mut Scratch::default());
     let worst = burn.iter().zip(&ours).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
     assert!(worst < 1e-5, "largest difference {worst}");
 }
@@ -95,7 +95,7 @@ fn updates_raise_the_reward_of_a_one_step_bandit() {
         // Every step its own episode, so the return is the reward.
         let mut s = segment(&mut rng, 256, |obs, _| {
             let mut a = [0.0; AD];
-            snap.sample_action(obs, &mut a, &mut scratch, &mut noise);
+            snap.sample_action(obs, &mut [], &mut a, &mut scratch, &mut noise);
             a
         });
         s.flags.iter_mut().for_each(|f| *f = TERMINATED);
@@ -368,7 +368,7 @@ fn a_gsde_snapshot_scores_actions_as_the_learner_does() {
     let n = 64;
     let obs: Vec<f32> = (0..n * OD).map(|_| rng.random_range(-6.0..6.0)).collect();
     let mut raw = vec![0.0; n * snap.out_width()];
-    snap.head_outputs(&obs, &mut raw, &mut Scratch::default());
+    snap.head_outputs(&obs, &mut [], &mut raw, &mut Scratch::default());
     let mut exploration = Exploration::new();
     let mut actions = vec![0.0; n * AD];
     let mut ours = Vec::new();
@@ -410,7 +410,7 @@ fn gsde_updates_bring_the_mean_action_of_a_one_step_bandit_to_its_target() {
         let mut raw = vec![0.0; snap.out_width()];
         let mut s = segment(&mut rng, 256, |obs, _| {
             let mut a = [0.0; AD];
-            snap.head_outputs(obs, &mut raw, &mut scratch);
+            snap.head_outputs(obs, &mut [], &mut raw, &mut scratch);
             exploration.sample(&snap, 0, &raw, &mut a, &mut noise);
             a
         });

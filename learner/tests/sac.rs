@@ -44,16 +44,16 @@ fn squashed_snapshot_computes_the_burn_forward_pass_within_1e_5() {
     let obs: Vec<f32> = (0..64 * OD).map(|_| rng.random_range(-5.0..5.0)).collect();
     let burn = sac.mean_actions(&obs);
     let mut ours = vec![0.0; 64 * AD];
-    snap.mean_actions(&obs, &mut ours, &mut Scratch::default());
+    snap.mean_actions(&obs, &mut [], &mut ours, &mut Scratch::default());
     let worst = burn.iter().zip(&ours).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
     assert!(worst < 1e-5, "largest difference {worst}");
     // Sampled actions stay in (-1, 1) and their log-probability is the density's.
     let mut a = [0.0; AD];
     let mut scratch = Scratch::default();
-    let lp = snap.sample_action(&obs[..OD], &mut a, &mut scratch, &mut rng);
+    let lp = snap.sample_action(&obs[..OD], &mut [], &mut a, &mut scratch, &mut rng);
     assert!(a.iter().all(|v| v.abs() < 1.0));
     let mut raw = vec![0.0; snap.out_width()];
-    snap.head_outputs(&obs[..OD], &mut raw, &mut scratch);
+    snap.head_outputs(&obs[..OD], &mut [], &mut raw, &mut scratch);
     assert!((snap.log_prob(&raw, &a) - lp).abs() < 1e-3, "{} vs {lp}", snap.log_prob(&raw, &a));
 }
 
@@ -126,13 +126,13 @@ fn a_gsde_actor_exports_the_burn_forward_pass_and_samples_within_bounds() {
     let obs: Vec<f32> = (0..64 * OD).map(|_| rng.random_range(-5.0..5.0)).collect();
     let burn = sac.mean_actions(&obs);
     let mut ours = vec![0.0; 64 * AD];
-    snap.mean_actions(&obs, &mut ours, &mut Scratch::default());
+    snap.mean_actions(&obs, &mut [], &mut ours, &mut Scratch::default());
     let worst = burn.iter().zip(&ours).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
     assert!(worst < 1e-5, "largest difference {worst}");
     let mut raw = vec![0.0; snap.out_width()];
     let mut exploration = Exploration::new();
     for o in obs.chunks(OD) {
-        snap.head_outputs(o, &mut raw, &mut Scratch::default());
+        snap.head_outputs(o, &mut [], &mut raw, &mut Scratch::default());
         let mut a = [0.0; AD];
         let lp = exploration.sample(&snap, 0, &raw, &mut a, &mut rng);
         assert!(a.iter().all(|v| v.abs() < 1.0));

@@ -1,12 +1,12 @@
 //! Micro-benchmarks of what every process runs: the policy snapshot's forward pass (2 x 128
-//! tanh, the AUV task's sizes) and the codec on a 2048-step trajectory chunk. Divan reports the
+//! tanh, the AUV task's sizes; and with the paper's memory, an LSTM of 128 units) and the codec on a 2048-step trajectory chunk. Divan reports the
 //! median of its samples: `cargo bench -p mag-protocol --bench snapshot_and_codec`.
 
 use divan::counter::{BytesCount, ItemsCount};
 use mag_protocol::codec;
 use mag_protocol::floats::Floats;
 use mag_protocol::message::TrajectoryChunk;
-use mag_protocol::snapshot::{Activation, Head, PolicySnapshot, Scratch};
+use mag_protocol::snapshot::{Activation, Head, Memory, PolicySnapshot, Scratch};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 
 fn main() {
@@ -19,12 +19,17 @@ fn wave(n: usize, phase: f32) -> Vec<f32> {
 }
 
 fn policy() -> PolicySnapshot {
+    policy_with(None)
+}
+
+fn policy_with(memory: Option<Memory>) -> PolicySnapshot {
     let mut s = PolicySnapshot {
         version: 1,
         obs_dim: AUV_OBS_DIM as u32,
         act_dim: AUV_ACT_DIM as u32,
         hidden: vec![128, 128],
         activation: Activation::Tanh,
+        memory,
         head: Head::Gaussian,
         obs_mean: Floats(vec![0.0; AUV_OBS_DIM]),
         obs_std: Floats(vec![1.0; AUV_OBS_DIM]),
@@ -40,7 +45,24 @@ fn policy() -> PolicySnapshot {
 fn forward_one_observation(b: divan::Bencher) {
     let (p, obs) = (policy(), wave(AUV_OBS_DIM, 0.0));
     let (mut out, mut scratch) = (vec![0.0; AUV_ACT_DIM], Scratch::default());
-    b.bench_local(|| p.mean_action(divan::black_box(&obs), &mut out, &mut scratch));
+    b.bench_local(|| p.mean_action(divan::black_box(&obs), &mut [], &mut out, &mut scratch));
+}
+
+/// The paper's memory: 256 floats (an LSTM of 128 units) after the 2 x 128 layers.
+#[divan::bench]
+fn forward_one_observation_with_memory_256(b: divan::Bencher) {
+    let (p, obs) = (policy_with(Some(Memory { size: 256 })), wave(AUV_OBS_DIM, 0.0));
+    let (mut out, mut scratch, mut memory) = (vec![0.0; AUV_ACT_DIM], Scratch::default(), wave(256, 1.0));
+    b.bench_local(|| p.mean_action(divan::black_box(&obs), &mut memory, &mut out, &mut scratch));
+}
+
+#[divan::bench]
+fn forward_batch_of_4096_with_memory_256(b: divan::Bencher) {
+    let (p, obs) = (policy_with(Some(Memory { size: 256 })), wave(4096 * AUV_OBS_DIM, 0.0));
+    let (mut out, mut scratch, mut memory) =
+        (vec![0.0; 4096 * AUV_ACT_DIM], Scratch::default(), wave(4096 * 256, 1.0));
+    b.counter(ItemsCount::new(4096usize))
+        .bench_local(|| p.mean_actions(divan::black_box(&obs), &mut memory, &mut out, &mut scratch));
 }
 
 #[divan::bench]
@@ -48,7 +70,7 @@ fn forward_batch_of_4096(b: divan::Bencher) {
     let (p, obs) = (policy(), wave(4096 * AUV_OBS_DIM, 0.0));
     let (mut out, mut scratch) = (vec![0.0; 4096 * AUV_ACT_DIM], Scratch::default());
     b.counter(ItemsCount::new(4096usize))
-        .bench_local(|| p.mean_actions(divan::black_box(&obs), &mut out, &mut scratch));
+        .bench_local(|| p.mean_actions(divan::black_box(&obs), &mut [], &mut out, &mut scratch));
 }
 
 #[divan::bench]
@@ -72,6 +94,7 @@ fn codec_chunk_of_2048_steps(b: divan::Bencher) {
         flags: vec![0; steps],
         final_obs: Floats::default(),
         next_obs: Floats(wave(AUV_OBS_DIM, 4.0)),
+        memory: Floats::default(),
     };
     let size = codec::encode(&c).expect("encodes").len();
     b.counter(BytesCount::new(size)).bench_local(|| {

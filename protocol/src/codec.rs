@@ -23,7 +23,8 @@ use serde::de::DeserializeOwned;
 ///
 /// 3: `Credit` carries the learner's policy version; `Ledger`; `Control::LeaseExpired`.
 /// 4: a policy's `Head::StateDependent` (gSDE); earlier policies read the same.
-pub const PROTOCOL_VERSION: u16 = 4;
+/// 5: a policy's `memory` (an LSTM); policy files of earlier versions are read as feed-forward.
+pub const PROTOCOL_VERSION: u16 = 5;
 /// Bodies larger than this are refused unless a caller gives another limit (bytes).
 pub const DEFAULT_LIMIT: usize = 64 << 20;
 /// Size of the envelope header (bytes).
@@ -51,8 +52,23 @@ pub enum Kind {
 pub trait Message: Serialize + DeserializeOwned {
     const KIND: Kind;
     /// The oldest protocol version whose encoding of this message this build reads: the one
-    /// since which its layout has not changed (policy files of version 2 still load).
+    /// since which its layout has not changed, or whose older layout [`Message::decode_body`]
+    /// still reads (policy files of version 2 still load).
     const SINCE: u16;
+
+    /// Decodes a body written by protocol `version` (`SINCE..=PROTOCOL_VERSION`), returning the
+    /// message and the bytes it used. A message that still reads an older layout overrides it.
+    fn decode_body(version: u16, body: &[u8]) -> Result<(Self, usize), CodecError> {
+        let _ = version;
+        decode_serde(body)
+    }
+}
+
+/// A serde value from the front of `body`, with the bytes it used. Every length bincode reads
+/// is bounded by [`DEFAULT_LIMIT`], whatever the body claims.
+pub(crate) fn decode_serde<T: DeserializeOwned>(body: &[u8]) -> Result<(T, usize), CodecError> {
+    let cfg = config().with_limit::<{ DEFAULT_LIMIT }>();
+    bincode::serde::decode_from_slice::<T, _>(body, cfg).map_err(|e| CodecError::Body(e.to_string()))
 }
 
 /// Why bytes did not decode into the expected message.
@@ -173,10 +189,7 @@ pub fn decode_with_limit<M: Message>(bytes: &[u8], limit: usize) -> Result<M, Co
     if computed != h.crc && !cfg!(fuzzing) {
         return Err(CodecError::Checksum { stored: h.crc, computed });
     }
-    // The limit bounds every length bincode reads inside the body by the body's real size.
-    let cfg = config().with_limit::<{ DEFAULT_LIMIT }>();
-    let (msg, used) =
-        bincode::serde::decode_from_slice::<M, _>(body, cfg).map_err(|e| CodecError::Body(e.to_string()))?;
+    let (msg, used) = M::decode_body(h.version, body)?;
     if used != body.len() {
         return Err(CodecError::TrailingBytes { extra: body.len() - used });
     }

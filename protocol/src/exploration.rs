@@ -109,6 +109,7 @@ mod tests {
             act_dim: ad as u32,
             hidden: vec![h as u32],
             activation: Activation::Tanh,
+            memory: None,
             head,
             obs_mean: Floats(vec![0.0; od]),
             obs_std: Floats(vec![1.0; od]),
@@ -128,7 +129,7 @@ mod tests {
 
     fn row(p: &PolicySnapshot, obs: &[f32]) -> Vec<f32> {
         let mut raw = vec![0.0; p.out_width()];
-        p.head_outputs(obs, &mut raw, &mut Default::default());
+        p.head_outputs(obs, &mut [], &mut raw, &mut Default::default());
         raw
     }
 

@@ -54,6 +54,9 @@ pub struct TrajectoryChunk {
     /// The observation after the last step, for bootstrapping when the episode goes on in the
     /// next chunk, `obs_dim` floats.
     pub next_obs: Floats,
+    /// The acting policy's memory before the chunk's first step, `memory_size` floats (empty
+    /// for a policy without memory): where the learner's first sequence of the chunk starts.
+    pub memory: Floats,
 }
 
 impl TrajectoryChunk {
@@ -95,8 +98,9 @@ impl InvalidChunk {
 
 impl TrajectoryChunk {
     /// Checks shapes against the run's sizes and that every float is finite, so that receivers
-    /// can drop and count bad chunks before they reach a learner.
-    pub fn validate(&self, obs_dim: u32, act_dim: u32) -> Result<(), InvalidChunk> {
+    /// can drop and count bad chunks before they reach a learner. `memory_size` is the run's
+    /// policy's (0 without memory).
+    pub fn validate(&self, obs_dim: u32, act_dim: u32, memory_size: usize) -> Result<(), InvalidChunk> {
         if self.obs_dim != obs_dim {
             return Err(InvalidChunk::ObsDim { found: self.obs_dim, expected: obs_dim });
         }
@@ -109,13 +113,14 @@ impl TrajectoryChunk {
         }
         let (od, ad) = (obs_dim as usize, act_dim as usize);
         let dones = self.flags.iter().filter(|f| **f != 0).count();
-        let fields: [(&'static str, &Floats, usize); 6] = [
+        let fields: [(&'static str, &Floats, usize); 7] = [
             ("obs", &self.obs, n * od),
             ("actions", &self.actions, n * ad),
             ("log_probs", &self.log_probs, n),
             ("rewards", &self.rewards, n),
             ("final_obs", &self.final_obs, dones * od),
             ("next_obs", &self.next_obs, od),
+            ("memory", &self.memory, memory_size),
         ];
         if self.flags.len() != n {
             return Err(InvalidChunk::Length { field: "flags", found: self.flags.len(), expected: n });
@@ -267,8 +272,10 @@ macro_rules! kinds {
 }
 
 kinds! {
-    TrajectoryChunk => Trajectory since 2,
-    PolicyUpdate => PolicyUpdate since 2,
+    // Version 5 added the memory before the chunk.
+    TrajectoryChunk => Trajectory since 5,
+    // Version 5 added the policy's memory (peers of one run speak one version).
+    PolicyUpdate => PolicyUpdate since 5,
     ScoreRequest => ScoreRequest since 2,
     ScoreReply => ScoreReply since 2,
     Hello => Hello since 2,

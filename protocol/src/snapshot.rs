@@ -2,12 +2,15 @@
 //! process computes identically (no tensor library).
 //!
 //! Network: observation -> normalise ((o - mean) / std, clamped to +-clip) -> hidden layers with
-//! an activation -> a linear output layer read by the [`Head`]: the Gaussian mean with a
+//! an activation -> optionally an LSTM ([`Memory`], where ML-Agents puts it: after the whole
+//! encoder) -> a linear output layer read by the [`Head`]: the Gaussian mean with a
 //! state-independent log standard deviation per action (PPO), mean and log-std of a Gaussian
 //! squashed by tanh (SAC), or the mean with generalized state-dependent exploration (gSDE),
-//! whose noise is a linear function of the last hidden layer (see [`crate::exploration`]).
+//! whose noise is a linear function of the features the output layer reads (the last hidden
+//! layer, or the LSTM's output; see [`crate::exploration`]).
 //! Weights are flat f32, layer after layer: the weight matrix `[inputs][outputs]` row-major, then
-//! the bias `[outputs]`. Saved to a file, the snapshot is the trained controller a vehicle runs.
+//! the bias `[outputs]`; the LSTM's come between the last hidden layer's and the output layer's
+//! (see [`Memory`]). Saved to a file, the snapshot is the trained controller a vehicle runs.
 
 use std::path::{Path, PathBuf};
 
@@ -52,6 +55,34 @@ pub enum Head {
     StateDependent { resample_every: u32, squashed: bool },
 }
 
+/// A recurrent layer between the hidden layers and the output layer: an LSTM (Hochreiter and
+/// Schmidhuber 1997, with a forget gate and no peepholes, as PyTorch's and ML-Agents') with
+/// `size / 2` units. Each environment's memory is `size` floats, the hidden state h then the
+/// cell state c, zero at an episode start. One step, with x the last hidden layer's values:
+/// `z = x Wx + h Wh + b`, read as four blocks of `size / 2` in the order input, forget, cell,
+/// output (PyTorch's); `c' = sigmoid(z_f) c + sigmoid(z_i) tanh(z_c)`,
+/// `h' = sigmoid(z_o) tanh(c')`; the output layer (and gSDE's noise) reads h'. Weights: `Wx`
+/// `[inputs][2 size]`, `Wh` `[size / 2][2 size]`, `b` `[2 size]`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Memory {
+    /// Floats of memory per environment (hidden and cell state together, ML-Agents'
+    /// `memory_size`): even, 2..=2 * [`MAX_WIDTH`].
+    pub size: u32,
+}
+
+impl Memory {
+    /// The LSTM's units (the width of h and of c).
+    pub fn units(&self) -> usize {
+        self.size as usize / 2
+    }
+
+    /// Weights and biases of the LSTM for `inputs` input values.
+    pub fn parameter_count(&self, inputs: usize) -> usize {
+        let u = self.units();
+        (inputs + u + 1) * 4 * u
+    }
+}
+
 /// Added to gSDE's variance so that a zero feature vector keeps a density (SB3's epsilon).
 pub const SDE_VARIANCE_EPS: f32 = 1e-6;
 
@@ -65,6 +96,8 @@ pub struct PolicySnapshot {
     /// Widths of the hidden layers.
     pub hidden: Vec<u32>,
     pub activation: Activation,
+    /// The recurrent layer, if the policy has memory.
+    pub memory: Option<Memory>,
     pub head: Head,
     /// Observation normaliser: running mean and standard deviation (eps included), and the
     /// clamp applied after normalising.
@@ -81,6 +114,45 @@ pub struct PolicySnapshot {
 impl Message for PolicySnapshot {
     const KIND: Kind = Kind::PolicySnapshot;
     const SINCE: u16 = 2;
+
+    fn decode_body(version: u16, body: &[u8]) -> Result<(Self, usize), CodecError> {
+        if version >= 5 {
+            return codec::decode_serde(body);
+        }
+        let (s, used) = codec::decode_serde::<FeedForwardSnapshot>(body)?;
+        let snapshot = PolicySnapshot {
+            version: s.version,
+            obs_dim: s.obs_dim,
+            act_dim: s.act_dim,
+            hidden: s.hidden,
+            activation: s.activation,
+            memory: None,
+            head: s.head,
+            obs_mean: s.obs_mean,
+            obs_std: s.obs_std,
+            obs_clip: s.obs_clip,
+            weights: s.weights,
+            log_std: s.log_std,
+        };
+        Ok((snapshot, used))
+    }
+}
+
+/// The layout of policy files before protocol version 5, which had no memory: the committed
+/// report's policies and every file trained before it still load.
+#[derive(Deserialize)]
+struct FeedForwardSnapshot {
+    version: u64,
+    obs_dim: u32,
+    act_dim: u32,
+    hidden: Vec<u32>,
+    activation: Activation,
+    head: Head,
+    obs_mean: Floats,
+    obs_std: Floats,
+    obs_clip: f32,
+    weights: Floats,
+    log_std: Floats,
 }
 
 /// A snapshot whose parts do not fit together.
@@ -98,8 +170,10 @@ pub enum InvalidSnapshot {
     Clip(f32),
     #[error("squashed head bounds [{0}, {1}] are not a finite range")]
     Bounds(f32, f32),
-    #[error("a state-dependent head needs at least one hidden layer for its features")]
+    #[error("a state-dependent head needs at least one hidden layer or a memory for its features")]
     NoFeatures,
+    #[error("memory size is {0}, it must be even and 2..={max}", max = 2 * MAX_WIDTH)]
+    MemorySize(u32),
 }
 
 /// A snapshot file that could not be read or written, with the file named.
@@ -131,6 +205,10 @@ pub struct Scratch {
     a: Vec<f32>,
     b: Vec<f32>,
     head: Vec<f32>,
+    /// The LSTM's gate inputs, and the batched pass's hidden and cell states feature-major.
+    gates: Vec<f32>,
+    h: Vec<f32>,
+    c: Vec<f32>,
 }
 
 /// How many observations the batched pass computes together.
@@ -145,12 +223,27 @@ impl PolicySnapshot {
         }
     }
 
-    /// Width of gSDE's features (the last hidden layer), 0 for other heads.
+    /// Width of the values the output layer reads: the LSTM's units, the last hidden layer, or
+    /// the observation.
+    fn feature_width(&self) -> usize {
+        match (self.memory, self.hidden.last()) {
+            (Some(m), _) => m.units(),
+            (None, Some(&h)) => h as usize,
+            (None, None) => self.obs_dim as usize,
+        }
+    }
+
+    /// Width of gSDE's features (the values the output layer reads), 0 for other heads.
     pub fn latent_width(&self) -> usize {
         match self.head {
-            Head::StateDependent { .. } => self.hidden.last().map_or(0, |&h| h as usize),
+            Head::StateDependent { .. } => self.feature_width(),
             _ => 0,
         }
+    }
+
+    /// Floats of memory per environment, 0 for a feed-forward policy.
+    pub fn memory_size(&self) -> usize {
+        self.memory.map_or(0, |m| m.size as usize)
     }
 
     /// Values per observation in a row of [`PolicySnapshot::head_outputs`]: the output layer's,
@@ -159,17 +252,28 @@ impl PolicySnapshot {
         self.output_layer_width() + self.latent_width()
     }
 
-    /// Layer shapes (inputs, outputs), input layer first, output layer last.
-    pub fn layers(&self) -> Vec<(usize, usize)> {
+    /// The hidden layers' shapes (inputs, outputs), first layer first.
+    pub fn hidden_layers(&self) -> Vec<(usize, usize)> {
         let mut widths = vec![self.obs_dim as usize];
         widths.extend(self.hidden.iter().map(|&h| h as usize));
-        widths.push(self.output_layer_width());
         widths.windows(2).map(|w| (w[0], w[1])).collect()
+    }
+
+    /// The output layer's shape (inputs, outputs).
+    pub fn output_layer(&self) -> (usize, usize) {
+        (self.feature_width(), self.output_layer_width())
+    }
+
+    /// Inputs of the LSTM: the last hidden layer's width, or the observation's.
+    fn memory_inputs(&self) -> usize {
+        self.hidden.last().map_or(self.obs_dim as usize, |&h| h as usize)
     }
 
     /// Number of weights and biases the architecture needs.
     pub fn parameter_count(&self) -> usize {
-        self.layers().iter().map(|(i, o)| i * o + o).sum()
+        let (i, o) = self.output_layer();
+        let lstm = self.memory.map_or(0, |m| m.parameter_count(self.memory_inputs()));
+        self.hidden_layers().iter().map(|(i, o)| i * o + o).sum::<usize>() + lstm + i * o + o
     }
 
     /// Checks that every part fits the architecture and every value is finite.
@@ -182,11 +286,18 @@ impl PolicySnapshot {
         for &h in &self.hidden {
             width("a hidden width", h)?;
         }
+        if let Some(Memory { size }) = self.memory
+            && (!size.is_multiple_of(2) || !(2..=2 * MAX_WIDTH).contains(&size))
+        {
+            return Err(InvalidSnapshot::MemorySize(size));
+        }
         let (od, ad) = (self.obs_dim as usize, self.act_dim as usize);
         let log_stds = match self.head {
             Head::Gaussian => ad,
             Head::Squashed { .. } => 0,
-            Head::StateDependent { .. } if self.hidden.is_empty() => return Err(InvalidSnapshot::NoFeatures),
+            Head::StateDependent { .. } if self.hidden.is_empty() && self.memory.is_none() => {
+                return Err(InvalidSnapshot::NoFeatures);
+            }
             Head::StateDependent { .. } => self.latent_width() * ad,
         };
         let parts: [(&'static str, &Floats, usize); 4] = [
@@ -229,39 +340,49 @@ impl PolicySnapshot {
     }
 
     /// The deterministic action for one observation (the mean, squashed for a squashed head),
-    /// written into `out` (`act_dim` floats).
-    pub fn mean_action(&self, obs: &[f32], out: &mut [f32], scratch: &mut Scratch) {
+    /// written into `out` (`act_dim` floats). `memory` is the environment's
+    /// ([`PolicySnapshot::memory_size`] floats, empty without memory), advanced by one step.
+    pub fn mean_action(&self, obs: &[f32], memory: &mut [f32], out: &mut [f32], scratch: &mut Scratch) {
         assert_eq!(out.len(), self.act_dim as usize, "action size");
-        self.head_output(obs, scratch);
+        self.head_output(obs, memory, scratch);
         self.deterministic(&scratch.head, out);
     }
 
     /// One observation's row (see [`PolicySnapshot::out_width`]), left in `scratch.head`.
-    fn head_output(&self, obs: &[f32], scratch: &mut Scratch) {
+    fn head_output(&self, obs: &[f32], memory: &mut [f32], scratch: &mut Scratch) {
         assert_eq!(obs.len(), self.obs_dim as usize, "observation size");
-        let ow = self.output_layer_width();
-        let Scratch { a, b, head } = scratch;
+        assert_eq!(memory.len(), self.memory_size(), "memory size");
+        let Scratch { a, b, head, gates, .. } = scratch;
         self.normalise_into(obs, a);
-        let mut offset = 0;
-        let n_layers = self.hidden.len() + 1;
-        for l in 0..n_layers {
-            let inputs = if l == 0 { self.obs_dim as usize } else { self.hidden[l - 1] as usize };
-            let outputs = if l + 1 == n_layers { ow } else { self.hidden[l] as usize };
-            let w = &self.weights[offset..offset + inputs * outputs];
-            let bias = &self.weights[offset + inputs * outputs..offset + inputs * outputs + outputs];
-            offset += inputs * outputs + outputs;
+        let mut params = Params { weights: &self.weights, offset: 0 };
+        for (inputs, outputs) in self.hidden_layers() {
+            let (w, bias) = params.layer(inputs, outputs);
             b.clear();
             b.extend_from_slice(bias);
-            kernels::affine(&a[..inputs], w, b);
-            if l + 1 < n_layers {
-                kernels::activate(self.activation, b);
-            }
+            kernels::affine(a, w, b);
+            kernels::activate(self.activation, b);
             std::mem::swap(a, b);
         }
+        if let Some(m) = self.memory {
+            let u = m.units();
+            let (wx, wh, bias) = params.lstm(a.len(), u);
+            let (h, c) = memory.split_at_mut(u);
+            gates.clear();
+            gates.extend_from_slice(bias);
+            kernels::affine(a, wx, gates);
+            kernels::affine(h, wh, gates);
+            kernels::lstm(gates, c, h);
+            a.clear();
+            a.extend_from_slice(h);
+        }
+        let (inputs, outputs) = self.output_layer();
+        let (w, bias) = params.layer(inputs, outputs);
+        b.clear();
+        b.extend_from_slice(bias);
+        kernels::affine(a, w, b);
         head.clear();
-        head.extend_from_slice(&a[..ow]);
-        // After the last swap `b` holds the last hidden layer's values.
-        head.extend_from_slice(&b[..self.latent_width()]);
+        head.extend_from_slice(b);
+        head.extend_from_slice(&a[..self.latent_width()]);
     }
 
     /// Whether actions are tanh of the Gaussian sample.
@@ -280,13 +401,14 @@ impl PolicySnapshot {
     }
 
     /// Deterministic actions for `n = obs.len() / obs_dim` observations, written into `out`
-    /// (`n * act_dim` floats).
-    pub fn mean_actions(&self, obs: &[f32], out: &mut [f32], scratch: &mut Scratch) {
+    /// (`n * act_dim` floats); `memory` holds the environments' memories one after the other
+    /// (`n * memory_size()` floats).
+    pub fn mean_actions(&self, obs: &[f32], memory: &mut [f32], out: &mut [f32], scratch: &mut Scratch) {
         let (od, ad, ow) = (self.obs_dim as usize, self.act_dim as usize, self.out_width());
         assert_eq!(out.len(), obs.len() / od * ad, "action batch size");
         let mut raw = std::mem::take(&mut scratch.head);
         raw.resize(obs.len() / od * ow, 0.0);
-        self.head_outputs(obs, &mut raw, scratch);
+        self.head_outputs(obs, memory, &mut raw, scratch);
         for (r, o) in raw.chunks_exact(ow).zip(out.chunks_exact_mut(ad)) {
             self.deterministic(r, o);
         }
@@ -294,76 +416,107 @@ impl PolicySnapshot {
     }
 
     /// Rows (see [`PolicySnapshot::out_width`]) for `n = obs.len() / obs_dim` observations,
-    /// written into `out` (`n * out_width()` floats); [`PolicySnapshot::sample_from`] or an
-    /// [`crate::exploration::Exploration`] turns each row into an action. Observations are taken [`BATCH`] at a time with activations laid out
-    /// feature-major, so each weight is read once per batch and the arithmetic runs across
-    /// observations in vector registers.
-    pub fn head_outputs(&self, obs: &[f32], out: &mut [f32], scratch: &mut Scratch) {
-        let (od, ad, lw) = (self.obs_dim as usize, self.output_layer_width(), self.latent_width());
+    /// written into `out` (`n * out_width()` floats), each environment's memory in `memory`
+    /// (`n * memory_size()` floats) advanced by one step; [`PolicySnapshot::sample_from`] or an
+    /// [`crate::exploration::Exploration`] turns each row into an action. Observations are taken
+    /// [`BATCH`] at a time with activations laid out feature-major, so each weight is read once
+    /// per batch and the arithmetic runs across observations in vector registers.
+    pub fn head_outputs(&self, obs: &[f32], memory: &mut [f32], out: &mut [f32], scratch: &mut Scratch) {
+        let (od, ad, lw, ms) =
+            (self.obs_dim as usize, self.output_layer_width(), self.latent_width(), self.memory_size());
         let rw = ad + lw;
         assert_eq!(obs.len() % od, 0, "observation batch size");
         let n = obs.len() / od;
         assert_eq!(out.len(), n * rw, "output batch size");
+        assert_eq!(memory.len(), n * ms, "memory batch size");
         // Full batches through the batched kernel; the few rows left over one at a time, which
         // costs less than padding them to a whole batch (an actor with one environment would
         // otherwise compute 16 rows per step).
         let full = n / BATCH * BATCH;
         for r in full..n {
-            self.head_output(&obs[r * od..(r + 1) * od], scratch);
+            self.head_output(&obs[r * od..(r + 1) * od], &mut memory[r * ms..(r + 1) * ms], scratch);
             out[r * rw..(r + 1) * rw].copy_from_slice(&scratch.head);
         }
-        let n_layers = self.hidden.len() + 1;
-        let Scratch { a, b, .. } = scratch;
-        let c = self.obs_clip;
+        let Scratch { a, b, gates, h, c, .. } = scratch;
+        let cl = self.obs_clip;
         for start in (0..full).step_by(BATCH) {
-            let rows = BATCH.min(full - start);
             a.clear();
             a.resize(od * BATCH, 0.0);
-            for r in 0..rows {
+            for r in 0..BATCH {
                 let o = &obs[(start + r) * od..(start + r + 1) * od];
                 for (f, v) in o.iter().enumerate() {
-                    a[f * BATCH + r] = ((v - self.obs_mean[f]) / self.obs_std[f]).clamp(-c, c);
+                    a[f * BATCH + r] = ((v - self.obs_mean[f]) / self.obs_std[f]).clamp(-cl, cl);
                 }
             }
-            let mut offset = 0;
-            for l in 0..n_layers {
-                let inputs = if l == 0 { od } else { self.hidden[l - 1] as usize };
-                let outputs = if l + 1 == n_layers { ad } else { self.hidden[l] as usize };
-                let w = &self.weights[offset..offset + inputs * outputs];
-                let bias = &self.weights[offset + inputs * outputs..offset + inputs * outputs + outputs];
-                offset += inputs * outputs + outputs;
+            let mut params = Params { weights: &self.weights, offset: 0 };
+            let mut width = od;
+            for (inputs, outputs) in self.hidden_layers() {
+                let (w, bias) = params.layer(inputs, outputs);
                 b.clear();
                 b.extend(bias.iter().flat_map(|&v| std::iter::repeat_n(v, BATCH)));
                 kernels::affine_batch(a, w, b, inputs, outputs);
-                if l + 1 < n_layers {
-                    kernels::activate(self.activation, b);
-                }
+                kernels::activate(self.activation, b);
                 std::mem::swap(a, b);
+                width = outputs;
             }
-            for r in 0..rows {
+            if let Some(m) = self.memory {
+                let u = m.units();
+                let (wx, wh, bias) = params.lstm(width, u);
+                let rows = &mut memory[start * ms..(start + BATCH) * ms];
+                h.clear();
+                h.resize(u * BATCH, 0.0);
+                c.clear();
+                c.resize(u * BATCH, 0.0);
+                for (r, state) in rows.chunks_exact(ms).enumerate() {
+                    for j in 0..u {
+                        h[j * BATCH + r] = state[j];
+                        c[j * BATCH + r] = state[u + j];
+                    }
+                }
+                gates.clear();
+                gates.extend(bias.iter().flat_map(|&v| std::iter::repeat_n(v, BATCH)));
+                kernels::affine_batch(a, wx, gates, width, 4 * u);
+                kernels::affine_batch(h, wh, gates, u, 4 * u);
+                kernels::lstm(gates, c, h);
+                for (r, state) in rows.chunks_exact_mut(ms).enumerate() {
+                    for j in 0..u {
+                        state[j] = h[j * BATCH + r];
+                        state[u + j] = c[j * BATCH + r];
+                    }
+                }
+                a.clear();
+                a.extend_from_slice(h);
+            }
+            let (inputs, outputs) = self.output_layer();
+            let (w, bias) = params.layer(inputs, outputs);
+            b.clear();
+            b.extend(bias.iter().flat_map(|&v| std::iter::repeat_n(v, BATCH)));
+            kernels::affine_batch(a, w, b, inputs, outputs);
+            for r in 0..BATCH {
                 for j in 0..ad {
-                    out[(start + r) * rw + j] = a[j * BATCH + r];
+                    out[(start + r) * rw + j] = b[j * BATCH + r];
                 }
                 for j in 0..lw {
-                    out[(start + r) * rw + ad + j] = b[j * BATCH + r];
+                    out[(start + r) * rw + ad + j] = a[j * BATCH + r];
                 }
             }
         }
     }
 
-    /// Samples an action for one observation with the caller's RNG; returns its
-    /// log-probability (summed over action dimensions).
+    /// Samples an action for one observation with the caller's RNG, advancing `memory` as
+    /// [`PolicySnapshot::mean_action`]; returns the action's log-probability (summed over action
+    /// dimensions).
     pub fn sample_action<R: Rng>(
         &self,
         obs: &[f32],
+        memory: &mut [f32],
         out: &mut [f32],
         scratch: &mut Scratch,
         rng: &mut R,
     ) -> f32 {
-        self.head_output(obs, scratch);
+        self.head_output(obs, memory, scratch);
         self.sample_from(&scratch.head, out, rng)
     }
-
     /// Mean and log-std per action of one observation's output-layer values.
     pub(crate) fn gaussian(&self, raw: &[f32], i: usize) -> (f32, f32) {
         let ad = self.act_dim as usize;
@@ -446,6 +599,30 @@ impl PolicySnapshot {
             .map_err(|source| SnapshotFileError::Codec { path: path.to_owned(), source })?;
         snap.validate().map_err(|source| SnapshotFileError::Invalid { path: path.to_owned(), source })?;
         Ok(snap)
+    }
+}
+
+/// Reads the flat weights layer after layer.
+struct Params<'a> {
+    weights: &'a [f32],
+    offset: usize,
+}
+
+impl<'a> Params<'a> {
+    fn take(&mut self, n: usize) -> &'a [f32] {
+        let out = &self.weights[self.offset..self.offset + n];
+        self.offset += n;
+        out
+    }
+
+    /// A dense layer's weights `[inputs][outputs]` and bias.
+    fn layer(&mut self, inputs: usize, outputs: usize) -> (&'a [f32], &'a [f32]) {
+        (self.take(inputs * outputs), self.take(outputs))
+    }
+
+    /// The LSTM's `Wx`, `Wh` and bias (see [`Memory`]).
+    fn lstm(&mut self, inputs: usize, units: usize) -> (&'a [f32], &'a [f32], &'a [f32]) {
+        (self.take(inputs * 4 * units), self.take(units * 4 * units), self.take(4 * units))
     }
 }
 
@@ -553,15 +730,40 @@ mod kernels {
         p * f32::from_bits(biased << 23)
     }
 
+    /// tanh within about 1e-7: beyond +-9 it is +-1 in f32.
+    #[inline(always)]
+    fn tanh(v: f32) -> f32 {
+        let e = exp(2.0 * v.clamp(-9.0, 9.0));
+        (e - 1.0) / (e + 1.0)
+    }
+
+    #[inline(always)]
+    fn sigmoid(v: f32) -> f32 {
+        1.0 / (1.0 + exp(-v.clamp(-80.0, 80.0)))
+    }
+
     #[inline(always)]
     fn activate_generic(act: Activation, y: &mut [f32]) {
         match act {
-            Activation::Tanh => y.iter_mut().for_each(|v| {
-                let e = exp(2.0 * v.clamp(-9.0, 9.0));
-                *v = (e - 1.0) / (e + 1.0);
-            }),
+            Activation::Tanh => y.iter_mut().for_each(|v| *v = tanh(*v)),
             Activation::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
             Activation::Swish => y.iter_mut().for_each(|v| *v /= 1.0 + exp(-v.clamp(-80.0, 80.0))),
+        }
+    }
+
+    /// One LSTM step elementwise (see [`super::Memory`]): `gates` holds the blocks input, forget,
+    /// cell and output, each as long as `c` and `h`, which it updates. Either one environment's
+    /// units, or the batched pass's units x observations feature-major: the arithmetic is the
+    /// same per element.
+    #[inline(always)]
+    fn lstm_generic(gates: &[f32], c: &mut [f32], h: &mut [f32]) {
+        let u = c.len();
+        let (i, rest) = gates.split_at(u);
+        let (f, rest) = rest.split_at(u);
+        let (g, o) = rest.split_at(u);
+        for (((((c, h), i), f), g), o) in c.iter_mut().zip(h.iter_mut()).zip(i).zip(f).zip(g).zip(o) {
+            *c = sigmoid(*f) * *c + sigmoid(*i) * tanh(*g);
+            *h = sigmoid(*o) * tanh(*c);
         }
     }
 
@@ -582,6 +784,11 @@ mod kernels {
         #[target_feature(enable = "avx2,fma")]
         pub fn activate(act: Activation, y: &mut [f32]) {
             super::activate_generic(act, y)
+        }
+
+        #[target_feature(enable = "avx2,fma")]
+        pub fn lstm(gates: &[f32], c: &mut [f32], h: &mut [f32]) {
+            super::lstm_generic(gates, c, h)
         }
     }
 
@@ -615,6 +822,16 @@ mod kernels {
             return unsafe { avx2::activate(act, y) };
         }
         activate_generic(act, y)
+    }
+
+    pub fn lstm(gates: &[f32], c: &mut [f32], h: &mut [f32]) {
+        assert!(gates.len() == 4 * c.len() && h.len() == c.len(), "LSTM gate and state sizes");
+        #[cfg(target_arch = "x86_64")]
+        if has_avx2() {
+            // SAFETY: the processor was just checked to have AVX2 and FMA.
+            return unsafe { avx2::lstm(gates, c, h) };
+        }
+        lstm_generic(gates, c, h)
     }
 
     #[cfg(test)]

@@ -42,6 +42,7 @@ fn chunk() -> impl Strategy<Value = TrajectoryChunk> {
                 flags,
                 final_obs: obs,
                 next_obs: Floats(vec![1.0; 23]),
+                memory: Floats::default(),
             }
         })
 }
@@ -53,6 +54,7 @@ fn snapshot(version: u64) -> PolicySnapshot {
         act_dim: 2,
         hidden: vec![4],
         activation: Activation::Tanh,
+        memory: None,
         head: Head::Gaussian,
         obs_mean: Floats(vec![0.0; 3]),
         obs_std: Floats(vec![1.0; 3]),
@@ -213,22 +215,23 @@ fn validation_reports_shape_and_non_finite_values() {
         flags: vec![0, TRUNCATED],
         final_obs: Floats(vec![0.0; 2]),
         next_obs: Floats(vec![0.0; 2]),
+        memory: Floats::default(),
     };
-    assert_eq!(c.validate(2, 1), Ok(()));
-    assert!(matches!(c.validate(3, 1), Err(InvalidChunk::ObsDim { found: 2, expected: 3 })));
+    assert_eq!(c.validate(2, 1, 0), Ok(()));
+    assert!(matches!(c.validate(3, 1, 0), Err(InvalidChunk::ObsDim { found: 2, expected: 3 })));
     c.rewards.0[1] = f32::NAN;
-    assert_eq!(c.validate(2, 1), Err(InvalidChunk::NonFinite { field: "rewards", index: 1 }));
-    assert_eq!(c.validate(2, 1).unwrap_err().reason(), "non_finite");
+    assert_eq!(c.validate(2, 1, 0), Err(InvalidChunk::NonFinite { field: "rewards", index: 1 }));
+    assert_eq!(c.validate(2, 1, 0).unwrap_err().reason(), "non_finite");
     c.rewards.0[1] = 0.0;
     // Actions and log-probabilities are checked as well: an actor's broken policy or sampler.
     c.actions.0[0] = f32::INFINITY;
-    assert_eq!(c.validate(2, 1), Err(InvalidChunk::NonFinite { field: "actions", index: 0 }));
+    assert_eq!(c.validate(2, 1, 0), Err(InvalidChunk::NonFinite { field: "actions", index: 0 }));
     c.actions.0[0] = 0.0;
     c.log_probs.0[1] = f32::NEG_INFINITY;
-    assert_eq!(c.validate(2, 1), Err(InvalidChunk::NonFinite { field: "log_probs", index: 1 }));
+    assert_eq!(c.validate(2, 1, 0), Err(InvalidChunk::NonFinite { field: "log_probs", index: 1 }));
     c.log_probs.0[1] = 0.0;
     c.final_obs.0.pop();
-    assert!(matches!(c.validate(2, 1), Err(InvalidChunk::Length { field: "final_obs", .. })));
+    assert!(matches!(c.validate(2, 1, 0), Err(InvalidChunk::Length { field: "final_obs", .. })));
 }
 
 #[test]

@@ -33,6 +33,7 @@ fn chunk(seq: u64) -> TrajectoryChunk {
         flags: vec![0, 0],
         final_obs: Floats(vec![]),
         next_obs: Floats(vec![0.0; 2]),
+        memory: Floats::default(),
     }
 }
 
@@ -43,6 +44,7 @@ fn snapshot() -> PolicySnapshot {
         act_dim: 1,
         hidden: vec![3],
         activation: Activation::Tanh,
+        memory: None,
         head: Head::Gaussian,
         obs_mean: Floats(vec![0.0; 2]),
         obs_std: Floats(vec![1.0; 2]),

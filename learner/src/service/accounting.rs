@@ -405,6 +405,7 @@ mod tests {
             flags,
             final_obs: Floats(vec![0.0; usize::from(done_at.is_some())]),
             next_obs: Floats(vec![0.0]),
+            memory: Floats::default(),
         }
     }
 

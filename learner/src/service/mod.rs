@@ -137,7 +137,8 @@ fn live_actors(live: &Live, keys: &RunKeys) -> std::collections::HashSet<(u32, u
 
 /// What the ingest loop woke up for.
 enum Wake {
-    Chunk(transport::Received<TrajectoryChunk>),
+    /// Boxed: a chunk's header fields are several times a ledger's.
+    Chunk(Box<transport::Received<TrajectoryChunk>>),
     Ledger(transport::Received<Ledger>),
     Tick,
 }
@@ -262,7 +263,7 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
     let mut foreign_warned = HashSet::new();
     loop {
         let wake = tokio::select! {
-            r = traj.recv() => Wake::Chunk(r?),
+            r = traj.recv() => Wake::Chunk(Box::new(r?)),
             r = ledgers.recv() => Wake::Ledger(r?),
             _ = done_rx.changed() => Wake::Tick,
             _ = shutdown.changed() => Wake::Tick,
@@ -312,7 +313,8 @@ pub async fn run(s: LearnerSettings, mut shutdown: watch::Receiver<bool>) -> Res
                     } else if refused.lock().expect("refusals lock").contains(&(c.actor, c.incarnation)) {
                         Some("refused".to_owned())
                     } else {
-                        c.validate(od as u32, ad as u32).err().map(|e| e.reason().to_owned())
+                        let memory = policy_rx.borrow().snapshot.memory_size();
+                        c.validate(od as u32, ad as u32, memory).err().map(|e| e.reason().to_owned())
                     };
                     let current = policy_rx.borrow().snapshot.version;
                     let stale = c.policy_version + s.max_policy_lag < current;

@@ -94,6 +94,8 @@ pub struct Transition<'a> {
     pub final_obs: &'a [f32],
     /// The observation the environment goes on from (after a reset, when the episode ended).
     pub next_obs: &'a [f32],
+    /// The acting policy's memory before the step (empty for a policy without memory).
+    pub memory: &'a [f32],
 }
 
 /// What a [`Trainer::poll`] did.
@@ -220,6 +222,9 @@ impl Trainer {
                     self.segments.resize(env + 1, Segment::default());
                 }
                 let seg = &mut self.segments[env];
+                if seg.flags.is_empty() {
+                    seg.memory = t.memory.to_vec();
+                }
                 seg.obs.extend_from_slice(t.obs);
                 seg.actions.extend_from_slice(t.action);
                 seg.rewards.push(t.reward);
@@ -464,6 +469,7 @@ mod tests {
             flags: steps.iter().map(|&t| flags(t)).collect(),
             final_obs: Floats(steps.iter().filter(|&&t| flags(t) != 0).flat_map(|&t| obs(t + 1)).collect()),
             next_obs: Floats(obs(from + n)),
+            memory: Floats::default(),
         }
     }
 
@@ -499,6 +505,7 @@ mod tests {
                     flags: flags(t),
                     final_obs: &next,
                     next_obs: &next,
+                    memory: &[],
                 };
                 tr.step(0, tr_).unwrap();
                 1
@@ -552,6 +559,7 @@ mod tests {
                 flags: flags(s),
                 final_obs: &next,
                 next_obs: &next,
+                memory: &[],
             };
             t.step(0, tr).unwrap();
             if let Outcome::Updated(r) = t.poll(&mut NoRewarder).unwrap() {
