@@ -25,8 +25,9 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
     let o = out.to_str().unwrap();
     let first = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--out", o]);
     assert!(first.status.success(), "{}", text(&first));
-    // 3 expert tests, 3 demonstration recordings (one per scene), 12 long runs, 6 short runs.
-    assert!(text(&first).contains("24 jobs, 0 already done, 24 to run"), "{}", text(&first));
+    // 3 expert tests, 3 demonstration recordings (one per scene), 12 long runs, 6 short runs, 3
+    // long runs of MAG with memory.
+    assert!(text(&first).contains("27 jobs, 0 already done, 27 to run"), "{}", text(&first));
     // GAIL and MAG at both lengths learn from the one recording of their scene and seed.
     for scene in ["scene1", "scene2", "scene3"] {
         assert!(out.join(format!("demos/{scene}-seed1.magdemo")).exists(), "{scene}");
@@ -49,6 +50,8 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
         "Paper, Table 4",
         "| Expert |",
         "## Which of the paper's claims held here",
+        "## Memory: MAG with the paper's LSTM",
+        "| | MAG | MAG with memory | Expert |",
         "## Departures from the paper",
     ] {
         assert!(report.contains(part), "report.md lacks {part:?}:\n{report}");
@@ -68,7 +71,7 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
     std::fs::remove_file(out.join("demos/scene1-seed1.magdemo")).unwrap();
     let second = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--out", o]);
     assert!(second.status.success(), "{}", text(&second));
-    assert!(text(&second).contains("24 jobs, 22 already done, 2 to run"), "{}", text(&second));
+    assert!(text(&second).contains("27 jobs, 25 already done, 2 to run"), "{}", text(&second));
     assert!(text(&second).contains("[  1/2] demonstrations scene1 seed 1"), "{}", text(&second));
     assert!(text(&second).contains("MAG scene1 6k seed 1"), "{}", text(&second));
     assert!(out.join("runs/mag-scene1-6k-seed1/summary.json").exists());
@@ -77,7 +80,7 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
     std::fs::remove_dir_all(out.join("demos")).unwrap();
     let finished = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--out", o]);
     assert!(finished.status.success(), "{}", text(&finished));
-    assert!(text(&finished).contains("24 jobs, 24 already done, 0 to run"), "{}", text(&finished));
+    assert!(text(&finished).contains("27 jobs, 27 already done, 0 to run"), "{}", text(&finished));
     assert!(!out.join("demos").exists());
 
     // Results made in another scene are refused, not mixed in, and nothing is removed.

@@ -233,6 +233,42 @@ fn mag_learn_and_mag_train_write_the_same_metrics_as_csv_and_tensorboard_and_che
     assert_tensorboard_matches_csv(&trained);
 }
 
+#[test]
+fn a_recurrent_mag_trains_in_process_and_distributed_and_its_policy_runs_in_mag_eval() {
+    let dir = scratch("memory");
+    let text = std::fs::read_to_string(config(&dir, 4096)).unwrap().replace("epochs = 20", "epochs = 3")
+        + "\n[ppo.memory]\nsize = 256\nsequence_length = 64\n";
+    let cfg = dir.join("mag-memory.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let learned = dir.join("learn");
+    let o = Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args(["learn", "--config", cfg.to_str().unwrap(), "--out", learned.to_str().unwrap()])
+        .args(["--eval-episodes", "1", "--eval-steps", "200"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let trained = dir.join("train");
+    finish(train(&cfg, &trained, 2, &[]), Duration::from_secs(240));
+    let s = summary(&trained);
+    assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
+    assert_eq!(column(&trained.join("metrics.csv"), "policy_version"), vec![1, 2]);
+    // Every chunk carried the memory its stream had: none was refused for its shape.
+    assert_balanced(&s["accounting"]);
+    assert_nothing_lost(&s["accounting"]);
+    let invalid = &s["accounting"]["accounting"]["invalid"];
+    assert!(invalid.as_object().is_some_and(|m| m.is_empty()), "chunks refused: {invalid:#}");
+    for out in [&learned, &trained] {
+        let policy = out.join("policy.magpol");
+        let snapshot = mag_protocol::snapshot::PolicySnapshot::load(&policy).unwrap();
+        assert_eq!(snapshot.memory_size(), 256, "{}", policy.display());
+        let o = Command::new(env!("CARGO_BIN_EXE_mag"))
+            .args(["eval", "--policy", policy.to_str().unwrap(), "--episodes", "1", "--steps", "300"])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+}
+
 /// The interpreter with the tests' Python packages (`tests/requirements.txt`): `MAG_PYTHON`
 /// (`.ci/run` points it at its virtual environment) or `python3`.
 fn python() -> Command {

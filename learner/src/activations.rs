@@ -1,5 +1,5 @@
-//! The swish x * sigmoid(x) (ML-Agents' default) and tanh (SB3's and CleanRL's) activations, and
-//! the sigmoid of the LSTM's gates, each as one pass over the values.
+//! The swish x * sigmoid(x) (ML-Agents' default) and tanh (SB3's and CleanRL's) activations, each
+//! as one pass over the values.
 //!
 //! burn's `silu` is a sigmoid node and a product: Flex evaluates the sigmoid with the scalar
 //! libm `expf`, and the autodiff graph recomputes it in the backward pass, so a PPO update spent
@@ -45,7 +45,7 @@ fn exp_non_positive(x: f32) -> f32 {
 
 /// sigmoid(x) without overflow: from e = exp(-|x|), 1 / (1 + e) above zero and e / (1 + e) below.
 #[inline(always)]
-fn sigmoid(x: f32) -> f32 {
+pub(crate) fn sigmoid(x: f32) -> f32 {
     let e = exp_non_positive(if x < 0.0 { x } else { -x });
     let s = 1.0 / (1.0 + e);
     if x < 0.0 { e * s } else { s }
@@ -54,7 +54,7 @@ fn sigmoid(x: f32) -> f32 {
 /// tanh(x) = sign(x) (1 - e) / (1 + e) with e = exp(-2|x|): no overflow, and within about 1e-7
 /// of the exact value (absolute; relative near 0, where 1 - e cancels, that is what it keeps).
 #[inline(always)]
-fn tanh(x: f32) -> f32 {
+pub(crate) fn tanh(x: f32) -> f32 {
     let e = exp_non_positive(if x < 0.0 { 2.0 * x } else { -2.0 * x });
     let t = (1.0 - e) / (1.0 + e);
     // NaN passes through (exp_non_positive maps it to a number), so that non-finite inputs
@@ -73,7 +73,6 @@ fn tanh(x: f32) -> f32 {
 enum Shape {
     Swish,
     Tanh,
-    Sigmoid,
 }
 
 /// Value and derivative of the activation at `v`.
@@ -88,11 +87,6 @@ fn value_and_slope(shape: Shape, v: f32) -> (f32, f32) {
             let t = tanh(v);
             (t, 1.0 - t * t)
         }
-        Shape::Sigmoid => {
-            // NaN passes through, as tanh's.
-            let s = if v.is_nan() { v } else { sigmoid(v) };
-            (s, s * (1.0 - s))
-        }
     }
 }
 
@@ -104,11 +98,6 @@ pub fn swish(x: Tensor<2>) -> Tensor<2> {
 /// tanh of `x`, differentiable once.
 pub fn tanh_once(x: Tensor<2>) -> Tensor<2> {
     activate(Shape::Tanh, x)
-}
-
-/// The logistic sigmoid of `x`, differentiable once.
-pub fn sigmoid_once(x: Tensor<2>) -> Tensor<2> {
-    activate(Shape::Sigmoid, x)
 }
 
 fn activate(shape: Shape, x: Tensor<2>) -> Tensor<2> {
@@ -133,9 +122,6 @@ fn values_into(shape: Shape, xs: &[f32], y: &mut [f32]) {
         match shape {
             Shape::Swish => xs.iter().zip(y).for_each(|(&v, y)| *y = v * sigmoid(v)),
             Shape::Tanh => xs.iter().zip(y).for_each(|(&v, y)| *y = tanh(v)),
-            Shape::Sigmoid => {
-                xs.iter().zip(y).for_each(|(&v, y)| *y = if v.is_nan() { v } else { sigmoid(v) })
-            }
         }
     }
     #[cfg(target_arch = "x86_64")]
@@ -155,12 +141,8 @@ fn values_into(shape: Shape, xs: &[f32], y: &mut [f32]) {
 /// [`values_into`] vectorised.
 fn slopes_into(shape: Shape, xs: &[f32], d: &mut [f32], c: &mut [f32]) {
     #[inline(always)]
-    fn body<const SHAPE: u8>(xs: &[f32], d: &mut [f32], c: &mut [f32]) {
-        let shape = match SHAPE {
-            0 => Shape::Swish,
-            1 => Shape::Tanh,
-            _ => Shape::Sigmoid,
-        };
+    fn body<const SWISH: bool>(xs: &[f32], d: &mut [f32], c: &mut [f32]) {
+        let shape = if SWISH { Shape::Swish } else { Shape::Tanh };
         for ((&v, d), c) in xs.iter().zip(d).zip(c) {
             let (y, slope) = value_and_slope(shape, v);
             *d = slope;
@@ -170,9 +152,8 @@ fn slopes_into(shape: Shape, xs: &[f32], d: &mut [f32], c: &mut [f32]) {
     #[inline(always)]
     fn either(shape: Shape, xs: &[f32], d: &mut [f32], c: &mut [f32]) {
         match shape {
-            Shape::Swish => body::<0>(xs, d, c),
-            Shape::Tanh => body::<1>(xs, d, c),
-            Shape::Sigmoid => body::<2>(xs, d, c),
+            Shape::Swish => body::<true>(xs, d, c),
+            Shape::Tanh => body::<false>(xs, d, c),
         }
     }
     #[cfg(target_arch = "x86_64")]
@@ -290,26 +271,5 @@ mod tests {
         assert!(worst(&plain, &y) < 2e-6, "untracked against tracked {}", worst(&plain, &y));
         let nan = values(swish(matrix(vec![f32::NAN, 1.0], 1, 2, &device)));
         assert!(nan[0].is_nan() && (nan[1] - 0.731_058_6).abs() < 1e-6, "{nan:?}");
-    }
-
-    #[test]
-    fn sigmoid_and_its_gradient_match_burns_sigmoid() {
-        let device = Device::flex().autodiff();
-        let xs: Vec<f32> = (0..64 * 8).map(|i| (i as f32 - 256.0) * 0.11).collect();
-        let weights: Vec<f32> = (0..64 * 8).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect();
-        let run = |f: &dyn Fn(Tensor<2>) -> Tensor<2>| {
-            let x = matrix(xs.clone(), 64, 8, &device).require_grad();
-            let w = matrix(weights.clone(), 64, 8, &device);
-            let y = f(x.clone().mul_scalar(0.5));
-            let grads = (y.clone() * w).sum().backward();
-            (values(y), values(x.grad(&grads).expect("x has a gradient")))
-        };
-        let (y, g) = run(&sigmoid_once);
-        let (y_ref, g_ref) = run(&|x| activation::sigmoid(x));
-        let worst = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-        assert!(worst(&y, &y_ref) < 2e-6, "value {}", worst(&y, &y_ref));
-        assert!(worst(&g, &g_ref) < 2e-6, "gradient {}", worst(&g, &g_ref));
-        let nan = values(sigmoid_once(matrix(vec![f32::NAN, 0.0], 1, 2, &device.clone().inner())));
-        assert!(nan[0].is_nan() && nan[1] == 0.5, "{nan:?}");
     }
 }

@@ -199,6 +199,23 @@ pub fn all_finite<M: Module>(m: &M) -> bool {
     f.0
 }
 
+/// Moves every gradient of `params` that `from` holds into `into` (the two must not share one).
+pub fn merge_grads(into: &mut GradientsParams, mut from: GradientsParams, params: &[(ParamId, usize)]) {
+    fn take<const D: usize>(into: &mut GradientsParams, from: &mut GradientsParams, id: ParamId) {
+        if let Some(g) = from.remove::<D>(id) {
+            into.register::<D>(id, g);
+        }
+    }
+    for &(id, rank) in params {
+        match rank {
+            1 => take::<1>(into, &mut from, id),
+            2 => take::<2>(into, &mut from, id),
+            3 => take::<3>(into, &mut from, id),
+            _ => unreachable!("the learners' networks hold parameters of rank 1 to 3"),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

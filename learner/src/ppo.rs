@@ -74,13 +74,17 @@ impl PpoModel {
         Self { policy, memory, mean, log_std, critic, values }
     }
 
-    /// The values the mean reads for normalised observations: the hidden layers' output, or
-    /// with memory the LSTM's over `sequences`: `(steps, memories)`, the rows being whole
-    /// sequences of `steps` steps each starting from its row of `memories` (`[S, size]`).
-    fn features(&self, cfg: &PpoConfig, obs: Tensor<2>, sequences: Option<(usize, Tensor<2>)>) -> Tensor<2> {
+    /// The values the mean reads for normalised observations, without gradients: the hidden
+    /// layers' output, or with memory the LSTM's over `sequences`: `(steps, memories)`, the rows
+    /// being whole sequences of `steps` steps each starting from its memory (`size` floats each).
+    fn features(&self, cfg: &PpoConfig, obs: Tensor<2>, sequences: Option<(usize, &[f32])>) -> Tensor<2> {
         let x = self.policy.forward(obs, cfg.policy.activation);
         match (&self.memory, sequences) {
-            (Some(lstm), Some((steps, memories))) => lstm.forward(x, steps, memories).0,
+            (Some(lstm), Some((steps, memories))) => {
+                let device = x.device();
+                let rows = x.dims()[0];
+                matrix(lstm.run(x, steps, memories).0, rows, lstm.units(), &device)
+            }
             (None, None) => x,
             _ => unreachable!("sequences are given exactly to a policy with memory"),
         }
@@ -92,7 +96,7 @@ impl PpoModel {
         &self,
         cfg: &PpoConfig,
         obs: Tensor<2>,
-        sequences: Option<(usize, Tensor<2>)>,
+        sequences: Option<(usize, &[f32])>,
     ) -> (Tensor<2>, Tensor<2>) {
         let features = self.features(cfg, obs, sequences);
         let mean = self.mean.forward(features.clone());
@@ -503,9 +507,16 @@ impl Ppo {
                     demo_actions
                 });
                 let policy_rows = policy_in.len() / od;
-                let sequences =
-                    self.cfg.memory.map(|_| (steps, matrix(memories, policy_rows / steps, size, d)));
-                let features = m.features(&self.cfg, matrix(policy_in, policy_rows, od, d), sequences);
+                let hidden =
+                    m.policy.forward(matrix(policy_in, policy_rows, od, d), self.cfg.policy.activation);
+                // With memory the LSTM's outputs are a leaf of this graph (see `lstm`).
+                let (features, unrolled) = match &m.memory {
+                    Some(lstm) => {
+                        let u = lstm.unroll(hidden, steps, &memories);
+                        (u.h.clone(), Some(u))
+                    }
+                    None => (hidden, None),
+                };
                 let means = m.mean.forward(features.clone());
                 let own = |t: Tensor<2>| match &batch.sequences {
                     Some(seqs) => seqs.valid(t.narrow(0, 0, first)),
@@ -563,7 +574,12 @@ impl Ppo {
                     break 'epochs;
                 }
                 let loss_value = f64::from(loss.clone().into_scalar::<f32>());
-                let mut grads = GradientsParams::from_grads(loss.backward(), &self.model);
+                let backward = loss.backward();
+                let before = unrolled.map(|u| u.backward(&backward, &self.model));
+                let mut grads = GradientsParams::from_grads(backward, &self.model);
+                if let Some(before) = before {
+                    nets::merge_grads(&mut grads, before, &self.params);
+                }
                 let norm = nets::grad_norm(&grads, &self.params);
                 if !loss_value.is_finite() || !norm.is_finite() {
                     stats.nonfinite_skipped += 1;
@@ -734,8 +750,7 @@ impl Ppo {
             }
             let hidden =
                 plain.policy.forward(matrix(x, batch.len() * steps, od, &base), self.cfg.policy.activation);
-            let (out, last) = lstm.forward(hidden, steps, matrix(starts, batch.len(), size, &base));
-            let (out, last) = (values(out), values(last));
+            let (out, last) = lstm.run(hidden, steps, &starts);
             for (j, &(c, q)) in batch.iter().enumerate() {
                 let (at, len) = (sequences[q].row, sequences[q].len);
                 features[at * units..(at + len) * units]
@@ -890,8 +905,8 @@ impl Ppo {
         let hidden = plain.policy.forward(x, self.cfg.policy.activation);
         let (features, last) = match &plain.memory {
             Some(lstm) => {
-                let (f, last) = lstm.forward(hidden, n, matrix(memory.to_vec(), 1, memory.len(), &base));
-                (f, values(last))
+                let (f, last) = lstm.run(hidden, n, memory);
+                (matrix(f, n, lstm.units(), &base), last)
             }
             None => (hidden, Vec::new()),
         };
@@ -911,7 +926,8 @@ impl Ppo {
         let n = raw_obs.len() / self.obs_dim;
         let plain = self.model.valid();
         let base = self.device.clone().inner();
-        let sequences = self.cfg.memory.map(|m| (n, Tensor::zeros([1, m.size as usize], &base)));
+        let zero = vec![0.0; self.cfg.memory.map_or(0, |m| m.size as usize)];
+        let sequences = self.cfg.memory.map(|_| (n, zero.as_slice()));
         let (mean, log_std) = plain.policy_forward(&self.cfg, self.normalised(raw_obs, &base), sequences);
         let a = matrix(actions.to_vec(), n, self.act_dim, &base);
         values(nets::normal_log_prob(a, mean, log_std).sum_dim(1))

@@ -138,8 +138,9 @@ impl Job {
     fn label(&self) -> String {
         match self {
             Job::Run(s) => format!(
-                "{} {} {}k seed {}",
+                "{}{} {} {}k seed {}",
                 algorithm_label(s.algorithm),
+                if s.memory { " with memory" } else { "" },
                 s.scene_name,
                 s.steps / 1000,
                 s.seed

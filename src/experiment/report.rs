@@ -146,6 +146,7 @@ pub fn write(out: &Path, suite: Suite, r: &Results, invocation_s: f64) -> anyhow
     table2(w, r, long)?;
     tracking_table(w, r, long, true, &ALGORITHMS)?;
     tracking_table(w, r, short, false, &SHORT_ALGORITHMS)?;
+    memory_table(w, r, long)?;
     writeln!(w, "## Figures\n")?;
     writeln!(
         w,
@@ -518,6 +519,60 @@ fn tracking_table(
 /// One number of an outcome, for a table row.
 type Field = dyn Fn(&Outcome) -> f64;
 
+/// MAG with the paper's memory beside MAG without it, the configs otherwise the same.
+fn memory_table(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
+    if r.cells.iter().all(|c| !c.memory) {
+        return Ok(());
+    }
+    writeln!(w, "## Memory: MAG with the paper's LSTM ({long} training steps)\n")?;
+    writeln!(
+        w,
+        "MAG as in Table 3, and the same run config with the paper's memory (`[ppo.memory]` at its defaults: \
+         memory 256 and sequence length 64, an LSTM of 128 units after the policy's hidden layers trained on \
+         64-step sequences; the critic stays feed-forward). Rows as in Table 3; training time (s) as in \
+         Table 2.\n"
+    )?;
+    for s in &r.scenes {
+        writeln!(w, "**{s}**\n\n| | MAG | MAG with memory | Expert |\n|---|---|---|---|")?;
+        let rows: [(&str, &Field, usize); 13] = [
+            ("d (m)", &|o| o.test.tracking.mean_distance, 3),
+            ("Var_d", &|o| o.test.tracking.var_distance, 3),
+            ("capture rate", &|o| o.test.capture_rate, 3),
+            ("within ε", &|o| o.test.tracking.within_epsilon, 3),
+            ("CV per 2000 steps", &|o| o.test.collisions_per_2000_steps(), 3),
+            ("steps to capture", &|o| o.test.steps_to_capture.as_ref().map_or(f64::NAN, |c| c.mean), 1),
+            ("d after capture (m)", &|o| after(o, |t| t.mean_distance), 3),
+            ("Var_d after capture", &|o| after(o, |t| t.var_distance), 3),
+            ("within ε after capture", &|o| after(o, |t| t.within_epsilon), 3),
+            ("paper-style d (m)", &|o| paper(o, |t| t.mean_distance), 3),
+            ("paper-style Var_d", &|o| paper(o, |t| t.var_distance), 3),
+            ("paper-style CV", &|o| paper(o, |t| f64::from(t.collisions)), 2),
+            ("training time (s)", &|o| o.time_s.unwrap_or(f64::NAN), 1),
+        ];
+        let (without, with) = (r.cell(Algorithm::Mag, s, long), r.memory_cell(s, long));
+        for (name, f, p) in rows {
+            writeln!(
+                w,
+                "| {name} | {} | {} | {} |",
+                ms(&of(outcomes(without), f), p),
+                ms(&of(outcomes(with), f), p),
+                ms(&of(r.expert(s), f), p)
+            )?;
+        }
+        let notes: Vec<String> = [("MAG", without), ("MAG with memory", with)]
+            .iter()
+            .map(|(label, c)| (label, missing_note(*c)))
+            .filter(|(_, m)| !m.is_empty())
+            .map(|(label, m)| format!(" {label}{m}"))
+            .collect();
+        if !notes.is_empty() {
+            writeln!(w, "\nUnfinished:{}", notes.join(","))?;
+        }
+        writeln!(w)?;
+    }
+    Ok(())
+}
+
 /// The scenes' `near_distance`: "3 m" when they share one, else per scene.
 fn near_distances(r: &Results) -> String {
     let of = |given: &String| {
@@ -547,7 +602,7 @@ fn paper(o: &Outcome, f: fn(&TrackingSummary) -> f64) -> f64 {
 const DEPARTURES: &str = "## Departures from the paper\n\n\
 The simulator, the expert, the observation, the scenes' details, the training settings that differ from the \
 paper (20 PPO passes per buffer, behavioural cloning beside GAIL, the termination-bias remedy, SAC's update \
-frequency, no LSTM) and how results are reported (mean ± std over seeds, one CPU core per run) differ from \
+frequency, feed-forward policies in Tables 1-4, the paper's memory in a section of its own) and how results are reported (mean ± std over seeds, one CPU core per run) differ from \
 the paper as the project's README says, with the reasons and the figures behind them: \
 [README.md, \"Where this differs from the paper, and why\"](../../README.md#where-this-differs-from-the-paper-and-why). \
 Particular to this report:\n\n";

@@ -84,6 +84,8 @@ pub struct Cell {
     pub algorithm: Algorithm,
     pub scene: String,
     pub steps: u64,
+    /// MAG with memory (see [`super::suite::Spec::memory`]).
+    pub memory: bool,
     pub outcomes: Vec<Outcome>,
     /// Seeds whose run has not finished.
     pub missing: Vec<u64>,
@@ -103,8 +105,14 @@ pub struct Results {
 }
 
 impl Results {
+    /// The runs of the tables: without memory.
     pub fn cell(&self, a: Algorithm, scene: &str, steps: u64) -> Option<&Cell> {
-        self.cells.iter().find(|c| c.algorithm == a && c.scene == scene && c.steps == steps)
+        self.cells.iter().find(|c| c.algorithm == a && c.scene == scene && c.steps == steps && !c.memory)
+    }
+
+    /// MAG's runs with memory.
+    pub fn memory_cell(&self, scene: &str, steps: u64) -> Option<&Cell> {
+        self.cells.iter().find(|c| c.scene == scene && c.steps == steps && c.memory)
     }
 
     pub fn expert(&self, scene: &str) -> &[Outcome] {
@@ -120,16 +128,19 @@ pub fn collect(
 ) -> anyhow::Result<Results> {
     let mut cells: Vec<Cell> = Vec::new();
     for s in specs {
-        let idx = match cells
-            .iter()
-            .position(|c| c.algorithm == s.algorithm && c.scene == s.scene_name && c.steps == s.steps)
-        {
+        let idx = match cells.iter().position(|c| {
+            c.algorithm == s.algorithm
+                && c.scene == s.scene_name
+                && c.steps == s.steps
+                && c.memory == s.memory
+        }) {
             Some(i) => i,
             None => {
                 cells.push(Cell {
                     algorithm: s.algorithm,
                     scene: s.scene_name.clone(),
                     steps: s.steps,
+                    memory: s.memory,
                     outcomes: Vec::new(),
                     missing: Vec::new(),
                 });

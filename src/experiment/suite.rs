@@ -1,9 +1,12 @@
 //! Which runs a suite holds: every algorithm in every scene at the paper's long training length,
-//! and PPO, GAIL and MAG in the first two scenes at its short one (section 4.3), each over a
-//! number of seeds. The algorithms' configs are the shipped `configs/runs/*-scene1.toml`, which
+//! PPO, GAIL and MAG in the first two scenes at its short one (section 4.3), and MAG with the
+//! paper's memory (an LSTM, `[ppo.memory]` at its defaults) in every scene at the long length,
+//! each over a number of seeds. The algorithms' configs are the shipped `configs/runs/*-scene1.toml`, which
 //! carry the paper's hyperparameters; the suite sets scene, steps and seed.
 
 use std::path::{Path, PathBuf};
+
+use mag_learner::config::MemoryConfig;
 
 use crate::run_config::{Algorithm, RunConfig};
 
@@ -75,6 +78,8 @@ pub struct Spec {
     pub scene_name: String,
     pub steps: u64,
     pub seed: u64,
+    /// MAG with the paper's memory, beside the feed-forward policy of the tables.
+    pub memory: bool,
     pub cfg: RunConfig,
 }
 
@@ -82,8 +87,9 @@ impl Spec {
     /// The run's folder under the suite's `runs/`.
     pub fn folder(&self, out: &Path) -> PathBuf {
         out.join("runs").join(format!(
-            "{}-{}-{}k-seed{}",
+            "{}{}-{}-{}k-seed{}",
             algorithm_name(self.algorithm),
+            if self.memory { "-memory" } else { "" },
             self.scene_name,
             self.steps / 1000,
             self.seed
@@ -97,6 +103,9 @@ impl Spec {
         match self.algorithm {
             Algorithm::Sac => steps / 70.0 / f64::from(self.cfg.sac.update_every.max(1)),
             Algorithm::Ppo => steps / 7000.0,
+            // The update on sequences costs about 4 times the feed-forward one (`mag bench
+            // learner`), and the update is most of MAG's time.
+            Algorithm::Gail | Algorithm::Mag if self.memory => steps / 1000.0,
             Algorithm::Gail | Algorithm::Mag => steps / 3500.0,
         }
     }
@@ -166,10 +175,25 @@ pub fn plan(suite: Suite, scenes: &[(String, String)], seeds: u64) -> anyhow::Re
                         scene_name: scene_name.clone(),
                         steps,
                         seed,
+                        memory: false,
                         cfg,
                     });
                 }
             }
+        }
+        for seed in 1..=seeds {
+            let mut cfg = run_config(suite, Algorithm::Mag, scene, len.long, seed)?;
+            cfg.ppo.memory = Some(MemoryConfig::default());
+            cfg.validate()?;
+            specs.push(Spec {
+                algorithm: Algorithm::Mag,
+                scene: scene.clone(),
+                scene_name: scene_name.clone(),
+                steps: len.long,
+                seed,
+                memory: true,
+                cfg,
+            });
         }
     }
     for a in specs.iter().filter(|s| s.uses_demos()) {
@@ -212,9 +236,13 @@ mod tests {
         let scenes: Vec<(String, String)> =
             (1..=3).map(|i| (format!("scene{i}"), format!("scene{i}"))).collect();
         let specs = plan(Suite::Paper, &scenes, 3).unwrap();
-        // 4 algorithms x 3 scenes at 100k, 3 algorithms x 2 scenes at 20k, 3 seeds each.
-        assert_eq!(specs.len(), (12 + 6) * 3);
-        assert_eq!(specs.iter().filter(|s| s.steps == 100_000).count(), 36);
+        // 4 algorithms x 3 scenes at 100k, 3 algorithms x 2 scenes at 20k, MAG with memory in 3
+        // scenes at 100k, 3 seeds each.
+        assert_eq!(specs.len(), (12 + 6 + 3) * 3);
+        assert_eq!(specs.iter().filter(|s| s.steps == 100_000).count(), 45);
+        let memory: Vec<_> = specs.iter().filter(|s| s.memory).collect();
+        assert!(memory.len() == 9 && memory.iter().all(|s| s.cfg.ppo.memory.is_some() && s.steps == 100_000));
+        assert!(specs.iter().filter(|s| !s.memory).all(|s| s.cfg.ppo.memory.is_none()));
         assert!(specs.iter().filter(|s| s.steps == 20_000).all(|s| s.scene != "scene3"));
         assert!(specs.iter().all(|s| s.cfg.ppo.max_steps == s.steps));
         let folders: std::collections::HashSet<_> = specs.iter().map(|s| s.folder(Path::new("r"))).collect();
