@@ -266,6 +266,20 @@ fn a_recurrent_mag_trains_in_process_and_distributed_and_its_policy_runs_in_mag_
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let demo = out.join("by-policy.magdemo");
+        let o = Command::new(env!("CARGO_BIN_EXE_mag"))
+            .args([
+                "demo",
+                "--policy",
+                policy.to_str().unwrap(),
+                "--episodes",
+                "1",
+                "--out",
+                demo.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        assert!(o.status.success() && demo.exists(), "{}", String::from_utf8_lossy(&o.stderr));
     }
 }
 

@@ -34,7 +34,7 @@ use suite::{Spec, algorithm_label};
 
 #[derive(Args, Debug)]
 pub struct ExperimentArgs {
-    /// `paper`: the paper's lengths (35-50 min on 2 cores with 3 seeds); `quick`: a first
+    /// `paper`: the paper's lengths (60-90 min on 2 cores with 3 seeds); `quick`: a first
     /// look in a few minutes.
     #[arg(long, value_enum, default_value = "paper")]
     suite: Suite,

@@ -530,7 +530,8 @@ fn memory_table(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
         "MAG as in Table 3, and the same run config with the paper's memory (`[ppo.memory]` at its defaults: \
          memory 256 and sequence length 64, an LSTM of 128 units after the policy's hidden layers trained on \
          64-step sequences; the critic stays feed-forward). Rows as in Table 3; training time (s) as in \
-         Table 2.\n"
+         Table 2, each run on one core, but the two columns may come from different invocations of the suite \
+         on a machine whose speed varies: `mag bench learner` measures the ratio of the updates in one run.\n"
     )?;
     for s in &r.scenes {
         writeln!(w, "**{s}**\n\n| | MAG | MAG with memory | Expert |\n|---|---|---|---|")?;
