@@ -37,6 +37,16 @@ fn train(cfg: &Path, out: &Path, actors: u32, extra: &[&str]) -> Child {
         .expect("mag train starts")
 }
 
+/// `mag learn` of `cfg` into `out`, with the short evaluation of [`train`].
+fn learn(cfg: &Path, out: &Path) {
+    let o = Command::new(env!("CARGO_BIN_EXE_mag"))
+        .args(["learn", "--config", cfg.to_str().unwrap(), "--out", out.to_str().unwrap()])
+        .args(["--eval-episodes", "1", "--eval-steps", "200"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
 fn finish(child: Child, limit: Duration) -> String {
     let t = Instant::now();
     let pid = child.id();
@@ -210,12 +220,7 @@ fn mag_learn_and_mag_train_write_the_same_metrics_as_csv_and_tensorboard_and_che
     let dir = scratch("both-ways");
     let cfg = config(&dir, 10_000);
     let learned = dir.join("learn");
-    let o = Command::new(env!("CARGO_BIN_EXE_mag"))
-        .args(["learn", "--config", cfg.to_str().unwrap(), "--out", learned.to_str().unwrap()])
-        .args(["--eval-episodes", "1", "--eval-steps", "200"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    learn(&cfg, &learned);
     let trained = dir.join("train");
     finish(train(&cfg, &trained, 8, &[]), Duration::from_secs(180));
     for file in ["metrics.csv", "disc-metrics.csv"] {
@@ -241,12 +246,7 @@ fn a_recurrent_mag_trains_in_process_and_distributed_and_its_policy_runs_in_mag_
     let cfg = dir.join("mag-memory.toml");
     std::fs::write(&cfg, text).unwrap();
     let learned = dir.join("learn");
-    let o = Command::new(env!("CARGO_BIN_EXE_mag"))
-        .args(["learn", "--config", cfg.to_str().unwrap(), "--out", learned.to_str().unwrap()])
-        .args(["--eval-episodes", "1", "--eval-steps", "200"])
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    learn(&cfg, &learned);
     let trained = dir.join("train");
     finish(train(&cfg, &trained, 2, &[]), Duration::from_secs(240));
     let s = summary(&trained);
