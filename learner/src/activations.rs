@@ -221,26 +221,47 @@ mod tests {
         assert!(sigmoid(-200.0) < 1e-37);
     }
 
-    #[test]
-    fn tanh_and_its_gradient_match_burns_tanh() {
+    /// Values and input gradients of `f` on a fixed `[64, 8]` input, taken through an inner node of
+    /// the graph, as in a network, not only from a leaf.
+    fn through_the_graph(f: &dyn Fn(Tensor<2>) -> Tensor<2>) -> (Vec<f32>, Vec<f32>) {
         let device = Device::flex().autodiff();
-        let xs: Vec<f32> = (0..64 * 8).map(|i| (i as f32 - 256.0) * 0.07).collect();
         let weights: Vec<f32> = (0..64 * 8).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect();
-        let run = |f: &dyn Fn(Tensor<2>) -> Tensor<2>| {
-            let x = matrix(xs.clone(), 64, 8, &device).require_grad();
-            let w = matrix(weights.clone(), 64, 8, &device);
-            let y = f(x.clone().mul_scalar(0.5));
-            let grads = (y.clone() * w).sum().backward();
-            (values(y), values(x.grad(&grads).expect("x has a gradient")))
-        };
-        let (y, g) = run(&tanh_once);
-        let (y_ref, g_ref) = run(&|x| x.tanh());
-        let worst = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let x = matrix(inputs(), 64, 8, &device).require_grad();
+        let y = f(x.clone().mul_scalar(0.5));
+        let grads = (y.clone() * matrix(weights, 64, 8, &device)).sum().backward();
+        (values(y), values(x.grad(&grads).expect("x has a gradient")))
+    }
+
+    fn inputs() -> Vec<f32> {
+        (0..64 * 8).map(|i| (i as f32 - 256.0) * 0.07).collect()
+    }
+
+    /// `f` on the inner node's values with no graph to record.
+    fn untracked(f: &dyn Fn(Tensor<2>) -> Tensor<2>) -> Vec<f32> {
+        let half: Vec<f32> = inputs().iter().map(|v| v * 0.5).collect();
+        values(f(matrix(half, 64, 8, &Device::flex())))
+    }
+
+    fn worst(a: &[f32], b: &[f32]) -> f32 {
+        a.iter().zip(b).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max)
+    }
+
+    /// Asserts that `ours` gives `reference`'s values and gradients, tracked or not, within 2e-6.
+    fn assert_matches_burn(
+        ours: &dyn Fn(Tensor<2>) -> Tensor<2>,
+        reference: &dyn Fn(Tensor<2>) -> Tensor<2>,
+    ) {
+        let (y, g) = through_the_graph(ours);
+        let (y_ref, g_ref) = through_the_graph(reference);
         assert!(worst(&y, &y_ref) < 2e-6, "value {}", worst(&y, &y_ref));
         assert!(worst(&g, &g_ref) < 2e-6, "gradient {}", worst(&g, &g_ref));
-        let half: Vec<f32> = xs.iter().map(|v| v * 0.5).collect();
-        let plain = values(tanh_once(matrix(half, 64, 8, &device.clone().inner())));
+        let plain = untracked(ours);
         assert!(worst(&plain, &y) < 2e-6, "untracked against tracked {}", worst(&plain, &y));
+    }
+
+    #[test]
+    fn tanh_and_its_gradient_match_burns_tanh() {
+        assert_matches_burn(&tanh_once, &|x| x.tanh());
         for (x, want) in [(0.0f32, 0.0f32), (30.0, 1.0), (-30.0, -1.0), (1e-3, 1e-3)] {
             assert!((tanh(x) - want).abs() < 1e-7, "tanh({x}) = {}", tanh(x));
         }
@@ -249,27 +270,9 @@ mod tests {
 
     #[test]
     fn swish_and_its_gradient_match_burns_silu() {
-        let device = Device::flex().autodiff();
-        let xs: Vec<f32> = (0..64 * 8).map(|i| (i as f32 - 256.0) * 0.07).collect();
-        let weights: Vec<f32> = (0..64 * 8).map(|i| ((i * 37 % 11) as f32 - 5.0) * 0.3).collect();
-        let run = |f: &dyn Fn(Tensor<2>) -> Tensor<2>| {
-            let x = matrix(xs.clone(), 64, 8, &device).require_grad();
-            let w = matrix(weights.clone(), 64, 8, &device);
-            // Through an inner node of the graph, as in a network, not only from a leaf.
-            let y = f(x.clone().mul_scalar(0.5));
-            let grads = (y.clone() * w).sum().backward();
-            (values(y), values(x.grad(&grads).expect("x has a gradient")))
-        };
-        let (y, g) = run(&swish);
-        let (y_ref, g_ref) = run(&|x| activation::silu(x));
-        let worst = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-        assert!(worst(&y, &y_ref) < 2e-6, "value {}", worst(&y, &y_ref));
-        assert!(worst(&g, &g_ref) < 2e-6, "gradient {}", worst(&g, &g_ref));
-        // The stand-in x * d + c rounds differently from x * s by an ulp or so.
-        let half: Vec<f32> = xs.iter().map(|v| v * 0.5).collect();
-        let plain = values(swish(matrix(half, 64, 8, &device.clone().inner())));
-        assert!(worst(&plain, &y) < 2e-6, "untracked against tracked {}", worst(&plain, &y));
-        let nan = values(swish(matrix(vec![f32::NAN, 1.0], 1, 2, &device)));
+        // The stand-in x * d + c rounds differently from x * s by an ulp or so, hence 2e-6.
+        assert_matches_burn(&swish, &|x| activation::silu(x));
+        let nan = values(swish(matrix(vec![f32::NAN, 1.0], 1, 2, &Device::flex())));
         assert!(nan[0].is_nan() && (nan[1] - 0.731_058_6).abs() < 1e-6, "{nan:?}");
     }
 }

@@ -3,7 +3,7 @@
 use mag_learner::config::{ExplorationNoise, NetConfig, SacConfig};
 use mag_learner::sac::Sac;
 use mag_protocol::exploration::Exploration;
-use mag_protocol::snapshot::{Activation, Head, Scratch};
+use mag_protocol::snapshot::{Activation, Head, PolicySnapshot, Scratch};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -31,13 +31,14 @@ fn fill(sac: &mut Sac, rng: &mut ChaCha8Rng, n: usize) {
     }
 }
 
-#[test]
-fn squashed_snapshot_computes_the_burn_forward_pass_within_1e_5() {
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
-    let mut sac = Sac::new(cfg(), OD, AD, 3).unwrap();
-    fill(&mut sac, &mut rng, 100);
+/// A learner after 20 updates on 100 random transitions, its policy file, and 64 observations on
+/// which the policy file's deterministic actions are checked to be burn's within 1e-5.
+fn trained_and_exported(config: SacConfig, rng: &mut ChaCha8Rng) -> (PolicySnapshot, Vec<f32>) {
+    let mut sac = Sac::new(config, OD, AD, 3).unwrap();
+    fill(&mut sac, rng, 100);
     for _ in 0..20 {
-        sac.update().unwrap();
+        let st = sac.update().unwrap();
+        assert!(st.q_loss.is_finite() && st.entropy.is_finite(), "{st:?}");
     }
     let snap = sac.snapshot().unwrap();
     snap.validate().unwrap();
@@ -47,6 +48,13 @@ fn squashed_snapshot_computes_the_burn_forward_pass_within_1e_5() {
     snap.mean_actions(&obs, &mut [], &mut ours, &mut Scratch::default());
     let worst = burn.iter().zip(&ours).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
     assert!(worst < 1e-5, "largest difference {worst}");
+    (snap, obs)
+}
+
+#[test]
+fn squashed_snapshot_computes_the_burn_forward_pass_within_1e_5() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let (snap, obs) = trained_and_exported(cfg(), &mut rng);
     // Sampled actions stay in (-1, 1) and their log-probability is the density's.
     let mut a = [0.0; AD];
     let mut scratch = Scratch::default();
@@ -113,22 +121,9 @@ fn gsde() -> SacConfig {
 #[test]
 fn a_gsde_actor_exports_the_burn_forward_pass_and_samples_within_bounds() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
-    let mut sac = Sac::new(gsde(), OD, AD, 3).unwrap();
-    fill(&mut sac, &mut rng, 100);
-    for _ in 0..20 {
-        let st = sac.update().unwrap();
-        assert!(st.q_loss.is_finite() && st.entropy.is_finite(), "{st:?}");
-    }
-    let snap = sac.snapshot().unwrap();
-    snap.validate().unwrap();
+    let (snap, obs) = trained_and_exported(gsde(), &mut rng);
     assert_eq!(snap.head, Head::StateDependent { resample_every: 3, squashed: true });
     assert_eq!(snap.log_std.len(), 32 * AD);
-    let obs: Vec<f32> = (0..64 * OD).map(|_| rng.random_range(-5.0..5.0)).collect();
-    let burn = sac.mean_actions(&obs);
-    let mut ours = vec![0.0; 64 * AD];
-    snap.mean_actions(&obs, &mut [], &mut ours, &mut Scratch::default());
-    let worst = burn.iter().zip(&ours).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
-    assert!(worst < 1e-5, "largest difference {worst}");
     let mut raw = vec![0.0; snap.out_width()];
     let mut exploration = Exploration::new();
     for o in obs.chunks(OD) {
