@@ -4,11 +4,11 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::Args;
-use mag_actor::rollout::{Recording, record};
-use mag_actor::scene::Scene;
+use mag_sim::rollout::{Recording, record};
+use mag_sim::scene::Scene;
 
 use crate::run_config::DemoMode;
-use mag_actor::config::Start;
+use mag_sim::config::Start;
 
 #[derive(Args, Debug)]
 pub struct DemoArgs {
@@ -100,7 +100,7 @@ pub fn record_demonstrations(
     path: &std::path::Path,
 ) -> anyhow::Result<()> {
     let sc = scene.auv().context("demonstrations are recorded in AUV scenes")?;
-    let mut expert = mag_actor::expert::Expert::new(sc);
+    let mut expert = mag_sim::expert::Expert::new(sc);
     let rec = Recording {
         episodes: cfg.demo_episodes,
         seed: mag_protocol::seeds::demonstrations(cfg.seed),

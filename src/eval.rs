@@ -4,12 +4,12 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use mag_actor::config::Start;
-use mag_actor::eval::{EvalReport, EvalSettings, Trace, TrackingSummary, evaluate, paper_style};
-use mag_actor::policy::Policy;
-use mag_actor::scene::Scene;
+use mag_sim::config::Start;
+use mag_sim::eval::{EvalReport, EvalSettings, Trace, TrackingSummary, evaluate};
+use mag_sim::policy::Policy;
+use mag_sim::scene::Scene;
 
-use crate::experiment::results::{TRACE_COLUMNS, trace_fields};
+use crate::trace::{TRACE_COLUMNS, trace_fields};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
@@ -189,56 +189,12 @@ fn print_report(r: &EvalReport) {
     );
 }
 
-/// The tests of a trained policy at the end of a run.
-pub struct FinalTests {
-    /// The Monte Carlo tracking test, from the scene's own starts.
-    pub tracking: EvalReport,
-    /// The paper's test: one 2000-step simulation started near the target.
-    pub paper_style: EvalReport,
-    /// The first episode of the tracking test, step by step.
-    pub first: Trace,
-}
-
-/// Runs the Monte Carlo tracking test and the paper-style test of a trained policy at the end
-/// of a run, both from `seed`, and logs a line for each.
-pub fn final_evaluation(
-    scene: &Scene,
-    snapshot: mag_protocol::snapshot::PolicySnapshot,
-    episodes: u32,
-    steps: u32,
-    seed: u64,
-) -> anyhow::Result<FinalTests> {
-    use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
-    let cfg = scene.auv()?;
-    let mut policy = mag_actor::snapshot_policy::SnapshotPolicy::new(
-        "policy.magpol".into(),
-        snapshot,
-        AUV_OBS_DIM,
-        AUV_ACT_DIM,
-    )
-    .map_err(|e| anyhow::anyhow!("{e}"))?;
-    let (tracking, mut traces) =
-        evaluate(cfg, scene.config_hash(), &mut policy, None, EvalSettings { episodes, steps, seed })?;
-    let t = &tracking.pooled.tracking;
-    let after = tracking.pooled.after_capture.as_ref();
-    tracing::info!(
-        "evaluation: d {:.3} m, Var_d {:.3}, collisions {}, capture rate {:.2}, d after capture {}",
-        t.mean_distance,
-        t.var_distance,
-        t.collisions,
-        tracking.pooled.capture_rate,
-        after.map_or("-".into(), |a| format!("{:.3} m", a.mean_distance))
-    );
-    let (paper_style, _) = paper_style(cfg, scene.config_hash(), &mut policy, seed)?;
-    let p = &paper_style.pooled.tracking;
-    tracing::info!("paper-style test: d {:.3} m, Var_d {:.3}", p.mean_distance, p.var_distance);
-    Ok(FinalTests { tracking, paper_style, first: traces.swap_remove(0) })
-}
-
 #[cfg(test)]
 mod tests {
+    use mag_sim::eval::paper_style;
+    use mag_sim::expert::Expert;
+
     use super::*;
-    use mag_actor::expert::Expert;
 
     /// Full throttle, rudder amidships: bound to run into the walls.
     struct Straight;

@@ -5,23 +5,22 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::Context;
 use clap::Args;
 use indicatif::ProgressBar;
-use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
-use mag_actor::env::Env;
-use mag_actor::eval::Trace;
-use mag_actor::pendulum::Pendulum;
-use mag_actor::scene::Scene;
 use mag_discriminator::record::DiscRecord;
 use mag_learner::trainer::{MetricsLog, UpdateRecord};
 use mag_protocol::expert::ExpertSet;
-use mag_protocol::run_dir::{self, RunDir};
-use mag_protocol::snapshot::{PolicySnapshot, Scratch};
-use mag_protocol::stats::Spread;
+use mag_protocol::run_dir::RunDir;
+use mag_protocol::snapshot::PolicySnapshot;
+use mag_sim::auv_env::{AuvEnv, AuvModel, Mode};
+use mag_sim::env::Env;
+use mag_sim::eval::Trace;
+use mag_sim::pendulum::Pendulum;
+use mag_sim::scene::Scene;
 
 use crate::run_config::{Algorithm, Overrides, RunConfig};
-use crate::summary::{Evaluation, RunSummary};
+use crate::run_end::{self, FinalTest};
+use crate::summary::RunSummary;
 use crate::sync_run::SyncRun;
 
 #[derive(Args, Debug)]
@@ -66,36 +65,28 @@ pub fn run(a: LearnArgs) -> anyhow::Result<()> {
     };
     let cfg = RunConfig::load_with(&a.config, &o)?;
     let scene = Scene::load(&cfg.scene)?;
-    let eval = (a.eval_episodes > 0).then_some(Eval { episodes: a.eval_episodes, steps: a.eval_steps });
+    let test = (a.eval_episodes > 0).then_some(FinalTest { episodes: a.eval_episodes, steps: a.eval_steps });
     let bar = crate::progress::bar(cfg.steps);
-    learn(&cfg, &scene, &a.out, eval, &bar)?;
+    learn(&cfg, &scene, &a.out, test, &bar)?;
     bar.finish_and_clear();
     println!("wrote {}", RunDir::new(&a.out).summary().display());
     Ok(())
 }
 
-/// The final tracking test of a run: episodes of `steps` steps from the run's evaluation seed
-/// (`mag_protocol::seeds::evaluation`).
-#[derive(Debug, Clone, Copy)]
-pub struct Eval {
-    pub episodes: u32,
-    pub steps: u32,
-}
-
-/// Trains `cfg` in the run folder `out` (resuming from its checkpoints), evaluates the final
+/// Trains `cfg` in the run folder `out` (resuming from its checkpoints), tests the final
 /// policy and writes `summary.json`, showing its env steps on `bar`. Returns the summary and,
-/// in AUV scenes, the first evaluation episode's trace.
+/// in AUV scenes, the first test episode's trace.
 pub fn learn(
     cfg: &RunConfig,
     scene: &Scene,
     out: &Path,
-    eval: Option<Eval>,
+    test: Option<FinalTest>,
     bar: &ProgressBar,
 ) -> anyhow::Result<(RunSummary, Option<Trace>)> {
     let run_dir = RunDir::new(out);
-    run_dir.create()?;
+    run_end::begin(&run_dir, cfg)?;
     let k = cfg.envs as usize;
-    let (summary, trace) = match scene {
+    let (policy, summary) = match scene {
         Scene::Auv(sc) => {
             let model = AuvModel::new(sc);
             let envs = (0..k).map(|_| AuvEnv::new(model.clone(), Mode::Training)).collect();
@@ -104,41 +95,15 @@ pub fn learn(
             } else {
                 None
             };
-            let (policy, mut summary) = train(cfg, envs, expert, &run_dir, bar)?;
-            let mut trace = None;
-            if let Some(e) = eval {
-                let tests = crate::eval::final_evaluation(
-                    scene,
-                    policy,
-                    e.episodes,
-                    e.steps,
-                    mag_protocol::seeds::evaluation(cfg.seed),
-                )?;
-                summary.set_tests(tests.tracking, tests.paper_style);
-                trace = Some(tests.first);
-            }
-            (summary, trace)
+            train(cfg, envs, expert, &run_dir, bar)?
         }
         Scene::Pendulum(pc) => {
-            let envs = (0..k).map(|_| Pendulum::new(pc.clone())).collect();
             anyhow::ensure!(!cfg.algorithm.uses_gail(), "pendulum has no expert: use ppo or sac");
-            let (policy, mut summary) = train(cfg, envs, None, &run_dir, bar)?;
-            if let Some(e) = eval {
-                let returns = deterministic_returns(
-                    &policy,
-                    Pendulum::new(pc.clone()),
-                    e.episodes,
-                    mag_protocol::seeds::evaluation(cfg.seed),
-                )?;
-                let s = Spread::of(returns.iter().copied());
-                println!("evaluation: mean return {:.1} over {} episodes", s.mean, returns.len());
-                summary.evaluation = Some(Evaluation::Returns { episodes: returns.len(), returns: s });
-            }
-            (summary, None)
+            let envs = (0..k).map(|_| Pendulum::new(pc.clone())).collect();
+            train(cfg, envs, None, &run_dir, bar)?
         }
     };
-    run_dir::write_json(&run_dir.summary(), &summary)?;
-    Ok((summary, trace))
+    run_end::conclude(&run_dir, cfg, scene, summary, test.map(|t| (t, policy)))
 }
 
 /// Trains to `cfg.steps`, writing metrics, checkpoints and the policy; returns the policy and
@@ -150,8 +115,6 @@ fn train<E: Env>(
     run_dir: &RunDir,
     bar: &ProgressBar,
 ) -> anyhow::Result<(PolicySnapshot, RunSummary)> {
-    std::fs::write(run_dir.config(), cfg.to_toml())
-        .with_context(|| format!("writing {}", run_dir.config().display()))?;
     let ckdir = run_dir.checkpoints(cfg.trainer().method.kind());
     let mut run = SyncRun::new(cfg, envs, expert, Some(ckdir))?;
     let resumed_at = Some(run.env_steps()).filter(|s| *s > 0);
@@ -186,33 +149,4 @@ fn train<E: Env>(
     let policy = run.policy().clone();
     policy.save(&run_dir.policy())?;
     Ok((policy, RunSummary::new(cfg, run.trainer().summary())))
-}
-
-/// Returns of the deterministic policy over `episodes` episodes.
-pub fn deterministic_returns<E: Env>(
-    policy: &PolicySnapshot,
-    mut env: E,
-    episodes: u32,
-    seed: u64,
-) -> anyhow::Result<Vec<f64>> {
-    let mut obs = vec![0.0; env.obs_dim()];
-    let mut act = vec![0.0; env.act_dim()];
-    let mut scratch = Scratch::default();
-    let mut returns = Vec::new();
-    let mut memory = vec![0.0; policy.memory_size()];
-    for i in 0..episodes {
-        env.reset(mag_actor::env::episode_seed(seed, 0, u64::from(i)), &mut obs)?;
-        memory.fill(0.0);
-        let mut ret = 0.0;
-        loop {
-            policy.mean_action(&obs, &mut memory, &mut act, &mut scratch);
-            let s = env.step(&act, &mut obs)?;
-            ret += f64::from(s.reward);
-            if s.done() {
-                break;
-            }
-        }
-        returns.push(ret);
-    }
-    Ok(returns)
 }

@@ -1,27 +1,9 @@
-//! `mag`: the command-line edge of the project. Each subcommand parses its arguments, calls the
-//! libraries and reports; errors become one clear message and a non-zero exit.
-
-mod bench;
-mod bench_learner;
-mod bench_protocol;
-mod bench_runtime;
-mod bench_secure;
-mod certs;
-mod demo;
-mod eval;
-mod experiment;
-mod inspect;
-mod learn;
-mod plot;
-mod policy;
-mod progress;
-mod run_config;
-mod runtime;
-mod summary;
-mod sync_run;
-mod table;
+//! `mag`: the command-line edge of the project. Each subcommand's arguments and their handling
+//! live in the `mag` library; here they are parsed and dispatched, and an error becomes one clear
+//! message and a non-zero exit.
 
 use clap::{Parser, Subcommand};
+use mag::{bench, certs, demo, eval, experiment, inspect, learn, progress, runtime};
 
 /// Multi-agent GAIL for AUV target tracking.
 #[derive(Parser, Debug)]
@@ -100,7 +82,7 @@ fn main() -> std::process::ExitCode {
         Command::Monitor(a) => block_on(runtime::monitor::run(a)),
         Command::Bench(a) => bench::run(a),
         Command::Scene { scene } => {
-            mag_actor::scene::Scene::load(&scene).map(|s| print!("{}", s.to_toml())).map_err(Into::into)
+            mag_sim::scene::Scene::load(&scene).map(|s| print!("{}", s.to_toml())).map_err(Into::into)
         }
     };
     match result {

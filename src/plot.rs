@@ -4,8 +4,8 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use mag_actor::config::SceneConfig;
-use mag_actor::eval::Trace;
+use mag_sim::config::SceneConfig;
+use mag_sim::eval::Trace;
 use plotters::prelude::*;
 
 const SIZE: (u32, u32) = (900, 500);

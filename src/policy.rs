@@ -2,12 +2,12 @@
 
 use std::path::Path;
 
-use mag_actor::config::SceneConfig;
-use mag_actor::expert::Expert;
-use mag_actor::policy::Policy;
-use mag_actor::snapshot_policy::SnapshotPolicy;
 use mag_protocol::snapshot::PolicySnapshot;
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+use mag_sim::config::SceneConfig;
+use mag_sim::expert::Expert;
+use mag_sim::policy::Policy;
+use mag_sim::snapshot_policy::SnapshotPolicy;
 
 /// `expert` (the built-in controller for the scene) or the path of a policy file.
 pub fn resolve(spec: &str, scene: &SceneConfig) -> anyhow::Result<Box<dyn Policy>> {

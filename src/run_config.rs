@@ -48,10 +48,10 @@ pub enum DemoMode {
 }
 
 impl DemoMode {
-    pub fn env_mode(self, sc: &mag_actor::config::SceneConfig) -> mag_actor::auv_env::Mode {
+    pub fn env_mode(self, sc: &mag_sim::config::SceneConfig) -> mag_sim::auv_env::Mode {
         match self {
-            DemoMode::Training => mag_actor::auv_env::Mode::Training,
-            DemoMode::Tracking => mag_actor::auv_env::Mode::Tracking { steps: sc.episode.max_steps },
+            DemoMode::Training => mag_sim::auv_env::Mode::Training,
+            DemoMode::Tracking => mag_sim::auv_env::Mode::Tracking { steps: sc.episode.max_steps },
         }
     }
 }
@@ -97,7 +97,7 @@ pub struct RunConfig {
     /// Where the recorded expert episodes start (`far`, `near`, `mixed`) instead of the scene's
     /// `[episode] start`, which the training episodes keep. Default: the scene's.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub demo_start: Option<mag_actor::config::Start>,
+    pub demo_start: Option<mag_sim::config::Start>,
     /// PPO hyperparameters (`ppo`, `gail`, `mag`); `max_steps` 0 means the run's `steps`.
     #[serde(default)]
     pub ppo: PpoConfig,
@@ -261,6 +261,6 @@ mod tests {
         let e = RunConfig::parse("algorithm = \"mag\"\ndemo_start = \"sideways\"\n", "t.toml").unwrap_err();
         assert!(format!("{e:#}").contains("sideways"), "{e:#}");
         let near = RunConfig::parse("algorithm = \"mag\"\ndemo_start = \"near\"\n", "t.toml").unwrap();
-        assert_eq!(near.demo_start, Some(mag_actor::config::Start::Near));
+        assert_eq!(near.demo_start, Some(mag_sim::config::Start::Near));
     }
 }

@@ -1,14 +1,14 @@
 //! A run's `summary.json`, the one file that says what a run did: written by `mag learn` and
 //! `mag train`, read by the experiment's report, `mag bench runtime` and the tests.
 
-use mag_actor::eval::EvalReport;
 use mag_learner::service::accounting::BooksReport;
 use mag_learner::trainer::TrainingSummary;
 use mag_protocol::stats::Spread;
+use mag_sim::eval::EvalReport;
 use serde::{Deserialize, Serialize};
 
+use crate::ledger::ReportCheck;
 use crate::run_config::{Algorithm, RunConfig};
-use crate::runtime::ledger::ReportCheck;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct RunSummary {

@@ -10,7 +10,6 @@
 //! bit for bit.
 
 use anyhow::Context;
-use mag_actor::env::{Env, VecEnv};
 use mag_discriminator::gail::Discriminator;
 use mag_discriminator::local::LocalRewarder;
 use mag_discriminator::record::DiscRecord;
@@ -18,9 +17,10 @@ use mag_learner::trainer::{NoRewarder, Outcome, Trainer, Transition, UpdateRecor
 use mag_protocol::checkpoint::{Checkpoint, CheckpointDir};
 use mag_protocol::expert::ExpertSet;
 use mag_protocol::exploration::Exploration;
-use mag_protocol::message::{TERMINATED, TRUNCATED};
-use mag_protocol::snapshot::{PolicySnapshot, Scratch};
-use rand::{Rng, SeedableRng};
+use mag_protocol::snapshot::PolicySnapshot;
+use mag_sim::acting::{Acting, Choice};
+use mag_sim::env::{Env, VecEnv};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -44,18 +44,10 @@ pub struct SyncRun<E: Env> {
     policy: PolicySnapshot,
     /// The learner's updates when `policy` was taken.
     policy_updates: u64,
-    scratch: Scratch,
-    raw: Vec<f32>,
-    /// Each environment's memory of a recurrent policy (`memory_size` floats), zero at its
-    /// episode starts.
-    memory: Vec<f32>,
-    /// `memory` before the step under way, which the trainer keeps with each segment's start.
-    memory_before: Vec<f32>,
-    actions: Vec<f32>,
-    obs_before: Vec<f32>,
+    /// Each environment's memory and exploration noise, checkpointed in sections of their own
+    /// ("memory", "exploration"), so that checkpoints from before them resume.
+    acting: Acting,
     state: RunState,
-    /// Kept in a section of its own ("exploration"), so that checkpoints from before it resume.
-    exploration: Exploration,
     checkpoints: Option<CheckpointDir>,
 }
 
@@ -155,14 +147,8 @@ impl<E: Env> SyncRun<E> {
         };
         Ok(Self {
             policy_updates: trainer.learner().updates(),
-            raw: vec![0.0; k * policy.out_width()],
-            memory,
-            memory_before: Vec::new(),
-            actions: vec![0.0; k * ad],
-            obs_before: Vec::with_capacity(k * od),
-            scratch: Scratch::default(),
+            acting: Acting::new(exploration, memory),
             rewarder: disc.map(LocalRewarder::new),
-            exploration,
             policy,
             trainer,
             venv,
@@ -186,55 +172,26 @@ impl<E: Env> SyncRun<E> {
     /// One step of every environment, and the trainer's work that falls due after it.
     pub fn step(&mut self) -> anyhow::Result<Option<UpdateRecord>> {
         let (k, od, ad) = (self.venv.len(), self.venv.obs_dim(), self.venv.act_dim());
-        self.obs_before.clear();
-        self.obs_before.extend_from_slice(self.venv.obs());
-        self.memory_before.clear();
-        self.memory_before.extend_from_slice(&self.memory);
-        if self.trainer.warming_up() {
-            for a in &mut self.actions {
-                *a = self.state.rng.random_range(-1.0..1.0);
-            }
-        } else {
-            self.policy.head_outputs(&self.obs_before, &mut self.memory, &mut self.raw, &mut self.scratch);
-            let ow = self.policy.out_width();
-            for i in 0..k {
-                self.exploration.sample(
-                    &self.policy,
-                    i,
-                    &self.raw[i * ow..(i + 1) * ow],
-                    &mut self.actions[i * ad..(i + 1) * ad],
-                    &mut self.state.rng,
-                );
-            }
-        }
-        self.venv.step(&self.actions)?;
+        let choice = if self.trainer.warming_up() { Choice::Uniform } else { Choice::Policy };
+        self.acting.step(&self.policy, &mut self.venv, choice, &mut self.state.rng)?;
         let ms = self.policy.memory_size();
         for i in 0..k {
             let step = self.venv.steps()[i];
-            let action = &self.actions[i * ad..(i + 1) * ad];
-            let flags = if step.terminated {
-                TERMINATED
-            } else if step.truncated {
-                TRUNCATED
-            } else {
-                0
-            };
+            let action = &self.acting.actions()[i * ad..(i + 1) * ad];
             self.trainer.step(
                 i,
                 Transition {
-                    obs: &self.obs_before[i * od..(i + 1) * od],
+                    obs: &self.acting.obs_before()[i * od..(i + 1) * od],
                     action,
                     reward: step.reward,
-                    flags,
+                    flags: step.flags(),
                     final_obs: self.venv.final_obs(i),
                     next_obs: &self.venv.obs()[i * od..(i + 1) * od],
-                    memory: &self.memory_before[i * ms..(i + 1) * ms],
+                    memory: &self.acting.memory_before()[i * ms..(i + 1) * ms],
                 },
             )?;
             let pos = &mut self.state.positions[i];
             if step.done() {
-                self.exploration.episode_ended(i);
-                self.memory[i * ms..(i + 1) * ms].fill(0.0);
                 *pos = (self.venv.episode(i), Vec::new());
             } else {
                 pos.1.extend_from_slice(action);
@@ -290,12 +247,12 @@ impl<E: Env> SyncRun<E> {
         ));
         ck.sections.push((
             "exploration".into(),
-            bincode::serde::encode_to_vec(&self.exploration, bincode::config::standard())
+            bincode::serde::encode_to_vec(self.acting.exploration(), bincode::config::standard())
                 .context("encoding the exploration noise")?,
         ));
         ck.sections.push((
             "memory".into(),
-            bincode::serde::encode_to_vec(&self.memory, bincode::config::standard())
+            bincode::serde::encode_to_vec(self.acting.memory(), bincode::config::standard())
                 .context("encoding the memories")?,
         ));
         Ok(Some(dir.save(&ck)?))
@@ -304,8 +261,8 @@ impl<E: Env> SyncRun<E> {
 
 #[cfg(test)]
 mod tests {
-    use mag_actor::pendulum::{Pendulum, PendulumConfig};
     use mag_learner::config::{ExplorationNoise, MemoryConfig, NetConfig};
+    use mag_sim::pendulum::{Pendulum, PendulumConfig};
 
     use super::*;
 

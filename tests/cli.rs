@@ -31,7 +31,7 @@ fn demo_writes_a_file_that_reads_back_with_the_scene_hash() {
     let dir = scratch("demo");
     let path = demo(&dir);
     let d = mag_protocol::demo::Demonstrations::read(&path).unwrap();
-    let scene = mag_actor::scene::Scene::load("scene1").unwrap();
+    let scene = mag_sim::scene::Scene::load("scene1").unwrap();
     assert_eq!(d.episodes(), 3);
     assert_eq!(d.header.scene, "scene1");
     assert_eq!(d.header.scene_hash, scene.config_hash());
@@ -157,8 +157,8 @@ fn scene_prints_a_resolved_config_that_loads_back() {
     assert!(o.status.success());
     let path = dir.join("s2.toml");
     std::fs::write(&path, &o.stdout).unwrap();
-    let back = mag_actor::scene::Scene::load(path.to_str().unwrap()).unwrap();
-    assert_eq!(back, mag_actor::scene::Scene::load("scene2").unwrap());
+    let back = mag_sim::scene::Scene::load(path.to_str().unwrap()).unwrap();
+    assert_eq!(back, mag_sim::scene::Scene::load("scene2").unwrap());
 }
 
 #[test]

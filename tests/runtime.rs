@@ -1,11 +1,19 @@
 //! The distributed runtime end to end, with real processes on loopback: `mag train` finishes
 //! and its books balance; a killed actor or learner is started again and the run completes;
-//! garbage on the trajectory key is dropped and counted. And across hosts: README's router
-//! setup on three network namespaces.
+//! garbage on the trajectory key is dropped and counted. And across hosts: the router
+//! setup of docs/distributed.md on three network namespaces.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
+
+use mag::summary::{RunSummary, RuntimeReport};
+use mag_actor::service::ActorReport;
+use mag_learner::service::accounting::{Accounting, BooksReport, Counts};
+use mag_learner::trainer::TrainingSummary;
+use mag_sim::eval::EvalReport;
+use serde::de::DeserializeOwned;
 
 fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("mag-rt-{}-{name}", std::process::id()));
@@ -90,14 +98,20 @@ fn rss_mib(pid: i32) -> f64 {
     kb / 1024.0
 }
 
-/// A JSON file a process wrote (summaries, books, actor reports); its path in the panic if not.
-fn json(path: &Path) -> serde_json::Value {
+/// A JSON file a process wrote (summaries, books, actor reports) as its type; its path in the
+/// panic if it cannot be read.
+fn json<T: DeserializeOwned>(path: &Path) -> T {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-fn summary(out: &Path) -> serde_json::Value {
+fn summary(out: &Path) -> RunSummary {
     json(&out.join("summary.json"))
+}
+
+/// What the processes of a `mag train` run did.
+fn runtime(s: &RunSummary) -> &RuntimeReport {
+    s.runtime.as_ref().unwrap_or_else(|| panic!("not a mag train summary: {s:#?}"))
 }
 
 /// The pid of the process whose command line has all of `parts`.
@@ -142,28 +156,28 @@ fn train_until(run: &str, steps: u64, actors: u32, extra: &[&str], updates: usiz
 }
 
 /// `books`: the learner's accounting (`accounting.json`, or `accounting` in a run's summary).
-fn assert_balanced(books: &serde_json::Value) {
-    assert_eq!(books["balanced"], serde_json::json!(true), "books do not balance: {books:#}");
-    assert!(books["accounting"]["consumed"]["steps"].as_u64().unwrap() > 0, "{books:#}");
+fn assert_balanced(books: &BooksReport) {
+    assert!(books.balanced, "books do not balance: {books:#?}");
+    assert!(books.accounting.consumed.steps > 0, "{books:#?}");
 }
 
 /// Each actor report (its own count of what it published) equals what the books say that
 /// actor's incarnation published.
-fn assert_reports_agree(books: &serde_json::Value, reports: &[serde_json::Value]) {
+fn assert_reports_agree(books: &BooksReport, reports: &[ActorReport]) {
     for r in reports {
-        let booked = &books["accounting"]["published_by_actor"][r["id"].to_string()]
-            [r["incarnation"].as_str().unwrap()];
-        for (field, theirs) in
-            [("chunks", "published_chunks"), ("steps", "published_steps"), ("episodes", "published_episodes")]
-        {
-            assert_eq!(booked[field], r[theirs], "actor {r:#} against the books {books:#}");
-        }
+        let booked = books.accounting.published_by_actor.get(&r.id).and_then(|b| b.get(&r.incarnation));
+        let theirs = (r.published_chunks, r.published_steps, r.published_episodes);
+        assert_eq!(
+            booked.map(|b| (b.chunks, b.steps, b.episodes)),
+            Some(theirs),
+            "actor {r:#?} against the books {books:#?}"
+        );
     }
 }
 
 /// Nothing was lost in transit (`lost` counts gaps, heads and tails).
-fn assert_nothing_lost(books: &serde_json::Value) {
-    assert_eq!(books["accounting"]["lost"]["chunks"], serde_json::json!(0), "{books:#}");
+fn assert_nothing_lost(books: &BooksReport) {
+    assert_eq!(books.accounting.lost.chunks, 0, "{books:#?}");
 }
 
 #[test]
@@ -173,19 +187,21 @@ fn mag_train_with_four_actors_finishes_with_a_growing_policy_and_balanced_books(
     let out = dir.join("run");
     let log = finish(train(&cfg, &out, 4, &[]), Duration::from_secs(180));
     let s = summary(&out);
-    assert!(s["env_steps"].as_u64().unwrap() >= 20_000, "{s:#}");
-    assert_eq!(s["finished"], serde_json::json!(true));
+    assert!(s.training.env_steps >= 20_000, "{s:#?}");
+    assert!(s.training.finished);
     // 2048-step buffers: at least 9 updates for 20 000 steps, one policy version each.
-    assert!(s["policy_version"].as_u64().unwrap() >= 9, "{s:#}");
-    assert!(s["evaluation"]["pooled"].is_object(), "{s:#}");
-    assert_balanced(&s["accounting"]);
-    assert_nothing_lost(&s["accounting"]);
+    assert!(s.training.policy_version >= 9, "{s:#?}");
+    assert!(s.tracking().is_some(), "{s:#?}");
+    let rt = runtime(&s);
+    assert_balanced(&rt.accounting);
+    assert_nothing_lost(&rt.accounting);
     // Every actor's own count of what it published equals what the learner booked for it.
-    let reports: Vec<_> = (0..4).map(|i| json(&out.join(format!("actors/actor-{i}.json")))).collect();
-    assert_reports_agree(&s["accounting"], &reports);
-    assert_eq!(s["actor_reports"]["compared"], serde_json::json!(4), "{log}");
-    let books = &s["accounting"]["accounting"];
-    assert_eq!(books["streams_ended"], books["streams"], "every stream sent its last ledger: {books:#}");
+    let reports: Vec<ActorReport> =
+        (0..4).map(|i| json(&out.join(format!("actors/actor-{i}.json")))).collect();
+    assert_reports_agree(&rt.accounting, &reports);
+    assert_eq!(rt.actor_reports.compared, 4, "{log}");
+    let books = &rt.accounting.accounting;
+    assert_eq!(books.streams_ended, books.streams, "every stream sent its last ledger: {books:#?}");
     let csv = std::fs::read_to_string(out.join("metrics.csv")).unwrap();
     assert!(csv.lines().next().unwrap().contains("approx_kl") && csv.contains("gail_reward_mean"));
 }
@@ -233,7 +249,7 @@ fn mag_learn_and_mag_train_write_the_same_metrics_as_csv_and_tensorboard_and_che
     assert_eq!(column(&trained.join("metrics.csv"), "policy_version"), versions);
     assert_eq!(checkpoints(&learned), checkpoints(&trained));
     assert_eq!(checkpoints(&learned), vec!["ppo-0000000002.ckpt", "ppo-0000000004.ckpt"]);
-    assert_eq!(summary(&learned)["updates"], summary(&trained)["updates"]);
+    assert_eq!(summary(&learned).training.updates, summary(&trained).training.updates);
     assert_tensorboard_matches_csv(&learned);
     assert_tensorboard_matches_csv(&trained);
 }
@@ -250,13 +266,13 @@ fn a_recurrent_mag_trains_in_process_and_distributed_and_its_policy_runs_in_mag_
     let trained = dir.join("train");
     finish(train(&cfg, &trained, 2, &[]), Duration::from_secs(240));
     let s = summary(&trained);
-    assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
+    assert!(s.training.finished, "{s:#?}");
     assert_eq!(column(&trained.join("metrics.csv"), "policy_version"), vec![1, 2]);
     // Every chunk carried the memory its stream had: none was refused for its shape.
-    assert_balanced(&s["accounting"]);
-    assert_nothing_lost(&s["accounting"]);
-    let invalid = &s["accounting"]["accounting"]["invalid"];
-    assert!(invalid.as_object().is_some_and(|m| m.is_empty()), "chunks refused: {invalid:#}");
+    assert_balanced(&runtime(&s).accounting);
+    assert_nothing_lost(&runtime(&s).accounting);
+    let invalid = &runtime(&s).accounting.accounting.invalid;
+    assert!(invalid.is_empty(), "chunks refused: {invalid:#?}");
     for out in [&learned, &trained] {
         let policy = out.join("policy.magpol");
         let snapshot = mag_protocol::snapshot::PolicySnapshot::load(&policy).unwrap();
@@ -309,9 +325,9 @@ fn a_killed_actor_is_restarted_with_current_weights_and_the_books_still_balance(
     kill(pid); // a process this test started, through mag train
     finish(child, Duration::from_secs(240));
     let s = summary(&out);
-    assert_eq!(s["finished"], serde_json::json!(true));
-    assert!(s["restarts"]["actors"].as_u64().unwrap() >= 1, "{s:#}");
-    assert_balanced(&s["accounting"]);
+    assert!(s.training.finished);
+    assert!(runtime(&s).restarts.actors >= 1, "{s:#?}");
+    assert_balanced(&runtime(&s).accounting);
     // The restarted actor fetched the current policy before acting: it did not start at 0.
     let log = std::fs::read_to_string(out.join("logs/actor-1.log")).unwrap();
     let versions: Vec<u64> = log
@@ -339,19 +355,19 @@ fn an_actor_frozen_past_its_lease_is_dropped_and_goes_on_as_a_new_incarnation() 
     signal(pid, Signal::SIGCONT);
     let log = finish(child, Duration::from_secs(420));
     let s = summary(&out);
-    assert_eq!(s["finished"], serde_json::json!(true));
-    assert_eq!(s["restarts"]["actors"], serde_json::json!(0), "frozen, not killed: {s:#}");
+    assert!(s.training.finished);
+    assert_eq!(runtime(&s).restarts.actors, 0, "frozen, not killed: {s:#?}");
     let learner = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
     assert!(learner.contains("lease expired: actor 1 "), "{learner}");
     let actor = std::fs::read_to_string(out.join("logs/actor-1.log")).unwrap();
     assert!(actor.contains("lease on incarnation") && actor.contains("goes on as incarnation"), "{actor}");
-    let books = &s["accounting"];
-    assert!(books["accounting"]["leases_expired"].as_u64().unwrap() >= 1, "{books:#}");
+    let books = &runtime(&s).accounting;
+    assert!(books.accounting.leases_expired >= 1, "{books:#?}");
     // The new incarnation's report agrees with the books; the old one's streams closed with
     // its last ledger.
     assert_balanced(books);
-    let report = json(&out.join("actors/actor-1.json"));
-    assert!(report["leases_expired"].as_u64().unwrap() >= 1, "{report:#}\n{log}");
+    let report: ActorReport = json(&out.join("actors/actor-1.json"));
+    assert!(report.leases_expired >= 1, "{report:#?}\n{log}");
     assert_reports_agree(books, &[report]);
 }
 
@@ -400,14 +416,10 @@ fn a_stalled_learner_keeps_every_process_memory_bounded_and_the_run_recovers() {
     }
     finish(child, Duration::from_secs(240));
     let s = summary(&out);
-    assert_eq!(s["finished"], serde_json::json!(true));
-    assert_eq!(s["restarts"]["learner"], serde_json::json!(0), "{s:#}");
-    let books = &s["accounting"];
-    assert_eq!(
-        books["accounting"]["leases_expired"],
-        serde_json::json!(0),
-        "a stalled learner expires no lease: {books:#}"
-    );
+    assert!(s.training.finished);
+    assert_eq!(runtime(&s).restarts.learner, 0, "{s:#?}");
+    let books = &runtime(&s).accounting;
+    assert_eq!(books.accounting.leases_expired, 0, "a stalled learner expires no lease: {books:#?}");
     assert_balanced(books);
 }
 
@@ -419,8 +431,8 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
     kill(pid);
     finish(child, Duration::from_secs(240));
     let s = summary(&out);
-    assert_eq!(s["finished"], serde_json::json!(true));
-    assert_eq!(s["restarts"]["learner"], serde_json::json!(1), "{s:#}");
+    assert!(s.training.finished);
+    assert_eq!(runtime(&s).restarts.learner, 1, "{s:#?}");
     let log = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
     assert!(log.contains("learner resumes from"), "{log}");
     // Versions in metrics.csv never go back past the checkpoint and end at the total update count.
@@ -430,8 +442,8 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
     assert!(versions.windows(2).all(|w| w[0] < w[1]), "versions went back: {versions:?}");
     let last = *versions.last().unwrap();
     assert!(last >= 17, "36 000 steps in 2048-step buffers are 17 updates, the last version is {last}");
-    assert_eq!(s["policy_version"].as_u64().unwrap(), last);
-    assert_balanced(&s["accounting"]);
+    assert_eq!(s.training.policy_version, last);
+    assert_balanced(&runtime(&s).accounting);
     // The rows and points the killed learner wrote after its checkpoint are gone from both.
     let steps = column(&out.join("metrics.csv"), "env_steps");
     assert!(steps.windows(2).all(|w| w[0] < w[1]), "env steps went back: {steps:?}");
@@ -480,11 +492,11 @@ fn a_failed_checkpoint_save_of_the_learner_is_published_and_the_run_resumes_from
     finish(child, Duration::from_secs(240));
     let _ = strace.wait_with_output();
     let s = summary(&out);
-    assert_eq!(s["finished"], serde_json::json!(true));
-    assert!(s["restarts"]["learner"].as_u64().unwrap() >= 1, "{s:#}");
+    assert!(s.training.finished);
+    assert!(runtime(&s).restarts.learner >= 1, "{s:#?}");
     let log = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
     assert!(log.contains("Input/output error") && log.contains("learner resumes from"), "{log}");
-    assert_balanced(&s["accounting"]);
+    assert_balanced(&runtime(&s).accounting);
     monitor.wait().unwrap();
     reader.join().unwrap();
     text.extend(lines.try_iter().map(|l| l + "\n"));
@@ -597,12 +609,13 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_or_discrimi
             let (_, doc) =
                 tokio::time::timeout(Duration::from_secs(30), books.recv()).await.unwrap().unwrap();
             let Ok(doc) = doc else { continue };
-            let a = &doc["accounting"];
-            let undecodable: u64 =
-                a["undecodable"].as_object().map_or(0, |m| m.values().filter_map(|v| v.as_u64()).sum());
+            // The ingest metrics carry the books as the learner keeps them.
+            let a: Accounting = serde_json::from_value(doc["accounting"].clone()).unwrap();
+            let undecodable: u64 = a.undecodable.values().sum();
+            let chunks = |m: &BTreeMap<String, Counts>, reason: &str| m.get(reason).map_or(0, |c| c.chunks);
             if undecodable >= 5
-                && a["invalid"]["non_finite"]["chunks"].as_u64() == Some(1)
-                && a["foreign"]["beyond_window"]["chunks"].as_u64() == Some(1)
+                && chunks(&a.invalid, "non_finite") == 1
+                && chunks(&a.foreign, "beyond_window") == 1
             {
                 break;
             }
@@ -649,17 +662,18 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_or_discrimi
     assert!(learner.contains("refused actor 9 ") && learner.contains("config_hash differs"), "{learner}");
     assert!(learner.contains("refused discriminator 0 "), "{learner}");
     let s = summary(&out);
-    assert_eq!(s["finished"], serde_json::json!(true));
-    let a = &s["accounting"]["accounting"];
-    let undecodable: u64 = a["undecodable"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
-    assert_eq!(undecodable, 5, "{a:#}");
-    assert_eq!(a["invalid"]["non_finite"]["chunks"], serde_json::json!(1), "{a:#}");
-    assert_eq!(a["invalid_by_actor"]["77"]["non_finite"]["chunks"], serde_json::json!(1), "{a:#}");
-    assert_eq!(a["foreign"]["key"]["chunks"], serde_json::json!(1), "{a:#}");
-    assert_eq!(a["foreign"]["beyond_window"]["chunks"], serde_json::json!(1), "{a:#}");
-    assert!(a["published_by_actor"].get("78").is_none(), "{a:#}");
+    assert!(s.training.finished);
+    let a = &runtime(&s).accounting.accounting;
+    let undecodable: u64 = a.undecodable.values().sum();
+    assert_eq!(undecodable, 5, "{a:#?}");
+    let chunks = |m: &BTreeMap<String, Counts>, reason: &str| m.get(reason).map_or(0, |c| c.chunks);
+    assert_eq!(chunks(&a.invalid, "non_finite"), 1, "{a:#?}");
+    assert_eq!(a.invalid_by_actor.get(&77).map_or(0, |m| chunks(m, "non_finite")), 1, "{a:#?}");
+    assert_eq!(chunks(&a.foreign, "key"), 1, "{a:#?}");
+    assert_eq!(chunks(&a.foreign, "beyond_window"), 1, "{a:#?}");
+    assert!(!a.published_by_actor.contains_key(&78), "{a:#?}");
     assert!(learner.contains("is not its own (key)"), "{learner}");
-    assert_balanced(&s["accounting"]);
+    assert_balanced(&runtime(&s).accounting);
 }
 
 #[test]
@@ -729,12 +743,12 @@ fn the_learner_waits_for_a_missing_discriminator_with_a_warning_and_goes_on_when
         }
         let _ = p.kill();
     }
-    let s = json(&out.join("learner-summary.json"));
-    assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
+    let s: TrainingSummary = json(&out.join("learner-summary.json"));
+    assert!(s.finished, "{s:#?}");
     assert!(std::fs::read_to_string(out.join("metrics.csv")).unwrap().contains("gail_reward_mean"));
 }
 
-/// Three test hosts in network namespaces, linked as README's example: A (router, learner,
+/// Three test hosts in network namespaces, linked as the example of docs/distributed.md: A (router, learner,
 /// discriminator) at 10.231.1.1 towards B (10.231.1.2) and at 10.231.2.1 towards C (10.231.2.2).
 /// Both ends of each veth pair live inside namespaces, so the machine's own network is not
 /// touched (no bridge, no firewall rule). Removed on drop, with everything started in them.
@@ -888,7 +902,7 @@ enum End {
     Stop,
 }
 
-/// README's router setup on three hosts: router, learner and discriminator on A, one actor on
+/// the router setup of docs/distributed.md on three hosts: router, learner and discriminator on A, one actor on
 /// each of B and C, every process but the router with `extra` flags. `fault` gets the hosts (the
 /// router is process 0) and the log folder once the learner has made two updates, and says how
 /// the run ends. Asserts that the learner finishes with balanced books and that both actors took
@@ -953,22 +967,19 @@ fn run_on_three_hosts_with(
         hosts.signal(disc, nix::sys::signal::Signal::SIGTERM);
     }
     assert!(hosts.wait(learner, Duration::from_secs(180), &log("learner")).success());
-    let s = json(&out.join("learner-summary.json"));
+    let s: TrainingSummary = json(&out.join("learner-summary.json"));
     if end == End::AtSteps {
-        assert_eq!(s["finished"], serde_json::json!(true), "{s:#}");
+        assert!(s.finished, "{s:#?}");
         let updates = steps / 2048;
-        assert!(
-            s["env_steps"].as_u64().unwrap() >= steps && s["policy_version"].as_u64().unwrap() >= updates,
-            "{s:#}"
-        );
+        assert!(s.env_steps >= steps && s.policy_version >= updates, "{s:#?}");
     }
-    let books = json(&out.join("accounting.json"));
+    let books: BooksReport = json(&out.join("accounting.json"));
     assert_balanced(&books);
     let mut reports = Vec::new();
     for (i, report, actor_log) in actors {
         assert!(hosts.wait(i, Duration::from_secs(30), &actor_log).success());
-        let r = json(&report);
-        assert!(r["published_steps"].as_u64().unwrap() > 0, "{r:#}");
+        let r: ActorReport = json(&report);
+        assert!(r.published_steps > 0, "{r:#?}");
         reports.push(r);
     }
     // What the actors say they published is what the learner booked for each of them.
@@ -979,10 +990,10 @@ fn run_on_three_hosts_with(
 /// What a run on three hosts leaves: its log folder and the learner's books (`accounting.json`).
 struct HostRun {
     dir: PathBuf,
-    books: serde_json::Value,
+    books: BooksReport,
 }
 
-/// `mag router` as README's host A runs it.
+/// `mag router` as host A of docs/distributed.md runs it.
 const ROUTER: [&str; 3] = ["router", "--listen", "tcp/0.0.0.0:7447"];
 
 #[test]
@@ -1010,7 +1021,7 @@ fn a_router_killed_and_restarted_mid_run_stops_no_process_and_the_books_balance(
     }
 }
 
-/// README's three hosts, secure (`mag certs`, `--secure`): the run finishes with its books
+/// The three hosts of docs/distributed.md, secure (`mag certs`, `--secure`): the run finishes with its books
 /// matching while, from host C, a hostile client tries plain TCP, QUIC without a certificate,
 /// one of another authority and a wrong password (each refused by the router), then with the
 /// actor's own certificate and password puts a stop on the control key and a policy update of
@@ -1098,11 +1109,11 @@ fn a_secure_run_across_three_hosts_refuses_strangers_and_denies_a_role_what_it_m
     assert!(strangers.is_empty(), "{strangers:#?}");
     // Not stopped (it reached its steps), and no actor acted with the forged policy: the
     // learner's version, which follows the newest one its chunks carry, stayed its own.
-    let s = json(&r.dir.join("run/learner-summary.json"));
-    assert!(s["policy_version"].as_u64().unwrap() < 1000, "{s:#}");
+    let s: TrainingSummary = json(&r.dir.join("run/learner-summary.json"));
+    assert!(s.policy_version < 1000, "{s:#?}");
     for h in [1, 2] {
-        let report = json(&r.dir.join(format!("actor-{h}.json")));
-        assert_eq!(report["policies_refused"], serde_json::json!(0), "{report:#}");
+        let report: ActorReport = json(&r.dir.join(format!("actor-{h}.json")));
+        assert_eq!(report.policies_refused, 0, "{report:#?}");
     }
 }
 
@@ -1176,21 +1187,21 @@ fn lossy_reset_partitioned_and_slow_links_crash_nothing_and_the_books_match() {
         eprintln!("throughput, {f}");
     }
     if let Some(r) = r {
-        let books = &r.books["accounting"];
-        assert_eq!(books["undecodable"], serde_json::json!({}), "{books:#}");
-        assert_eq!(books["invalid"], serde_json::json!({}), "{books:#}");
+        let books = &r.books.accounting;
+        assert!(books.undecodable.is_empty(), "{books:#?}");
+        assert!(books.invalid.is_empty(), "{books:#?}");
         let actor = std::fs::read_to_string(r.dir.join("actor-2.log")).unwrap();
         assert!(actor.contains("goes on as incarnation"), "the partitioned actor did not come back: {actor}");
     }
 }
 
-/// One run of the chaos test: README's router setup on loopback (router; learner,
+/// One run of the chaos test: the router setup of docs/distributed.md on loopback (router; learner,
 /// discriminator and three actors as clients through it), `steps` of MAG, with random faults
 /// every 8 to 15 s when `chaos`: an actor killed (and started again), an actor stopped for 15 s
 /// (past its lease), the discriminator killed (started again 1 s later), the router killed
 /// (started again 2 s later). Returns the books, the faults and MAG's tracking distance d (m)
 /// over 20 test episodes.
-fn chaos_run(name: &str, steps: u64, chaos: bool) -> (serde_json::Value, Vec<String>, f64) {
+fn chaos_run(name: &str, steps: u64, chaos: bool) -> (BooksReport, Vec<String>, f64) {
     use nix::sys::signal::Signal;
     use rand::{Rng, SeedableRng};
     let (dir, cfg, out) = folder_with_demos(name, steps);
@@ -1307,7 +1318,7 @@ fn chaos_run(name: &str, steps: u64, chaos: bool) -> (serde_json::Value, Vec<Str
         let _ = p.kill();
         let _ = p.wait();
     }
-    let books = json(&out.join("accounting.json"));
+    let books: BooksReport = json(&out.join("accounting.json"));
     assert_balanced(&books);
     assert_reports_agree(&books, &reports);
     let eval = dir.join("eval.json");
@@ -1319,7 +1330,7 @@ fn chaos_run(name: &str, steps: u64, chaos: bool) -> (serde_json::Value, Vec<Str
         .output()
         .unwrap();
     assert!(e.status.success(), "{}", String::from_utf8_lossy(&e.stderr));
-    let d = json(&eval)["pooled"]["mean_distance"].as_f64().unwrap();
+    let d = json::<EvalReport>(&eval).pooled.tracking.mean_distance;
     (books, faults, d)
 }
 
@@ -1337,15 +1348,11 @@ fn chaos_leaves_the_books_matching_and_tracking_within_1_3_times_a_calm_run() {
     for f in &faults {
         eprintln!("fault at {f}");
     }
-    let counts = |b: &serde_json::Value| {
-        let a = &b["accounting"];
+    let counts = |b: &BooksReport| {
+        let a = &b.accounting;
         format!(
             "published {} steps, consumed {}, lost {}, expired {}, leases expired {}",
-            a["published"]["steps"],
-            a["consumed"]["steps"],
-            a["lost"]["steps"],
-            a["expired"]["steps"],
-            a["leases_expired"]
+            a.published.steps, a.consumed.steps, a.lost.steps, a.expired.steps, a.leases_expired
         )
     };
     eprintln!("calm: d = {calm:.2} m; {}", counts(&calm_books));

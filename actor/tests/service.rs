@@ -4,7 +4,6 @@
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use mag_actor::scene::Scene;
 use mag_actor::service::{self, ActorError, ActorReport, ActorSettings};
 use mag_protocol::codec::{DEFAULT_LIMIT, PROTOCOL_VERSION};
 use mag_protocol::floats::Floats;
@@ -14,6 +13,7 @@ use mag_protocol::message::{Credit, Hello, PolicyUpdate, TrajectoryChunk};
 use mag_protocol::snapshot::{Activation, Head, PolicySnapshot};
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use mag_protocol::transport::{self, Publisher, Server, Subscriber, TransportConfig};
+use mag_sim::scene::Scene;
 
 fn snapshot(version: u64) -> PolicySnapshot {
     let mut s = PolicySnapshot {

@@ -23,10 +23,12 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::tensor::activation;
 use mag_learner::error::LearnerError;
-use mag_learner::nets::{self, Mlp, matrix, values};
+use mag_learner::guarded_step::{Guard, guarded_step};
+use mag_learner::nets::{self, Mlp};
 use mag_learner::nonfinite::NonFinite;
 use mag_learner::normalizer::Normalizer;
 use mag_learner::state;
+use mag_learner::tensors::{matrix, values};
 use mag_protocol::checkpoint::Checkpoint;
 use mag_protocol::snapshot::Activation;
 use rand::seq::SliceRandom;
@@ -334,11 +336,6 @@ impl Discriminator {
         (0..n).map(|_| self.rng.sample::<f32, _>(rand_distr::StandardNormal)).collect()
     }
 
-    fn skip(&mut self, stats: &mut DiscStats) -> Result<(), LearnerError> {
-        stats.nonfinite_skipped += 1;
-        self.counters.nonfinite.skip(self.cfg.max_nonfinite)
-    }
-
     /// Trains on a batch of policy steps against as many expert steps: `epochs` shuffled passes
     /// of one Adam step per `batch_size` policy samples (or `steps_per_batch` steps).
     pub fn train(&mut self, obs: &[f32], actions: &[f32]) -> Result<DiscStats, LearnerError> {
@@ -410,13 +407,19 @@ impl Discriminator {
             }
             let loss_v = f64::from(loss.clone().into_scalar::<f32>());
             let grads = GradientsParams::from_grads(loss.backward(), &self.net);
-            let gnorm = nets::grad_norm(&grads, &self.params);
-            if !loss_v.is_finite() || !gnorm.is_finite() {
-                self.skip(&mut stats)?;
+            let guard = Guard {
+                params: &self.params,
+                max_grad_norm: 0.0,
+                nonfinite: &mut self.counters.nonfinite,
+                max_nonfinite: self.cfg.max_nonfinite,
+            };
+            if guarded_step(&mut self.optim, self.cfg.learning_rate, &mut self.net, grads, loss_v, guard)?
+                .is_none()
+            {
+                stats.nonfinite_skipped += 1;
                 continue;
             }
             self.counters.nonfinite.good();
-            self.net = self.optim.step(self.cfg.learning_rate, self.net.clone(), grads);
             // Dual ascent on beta, after the step that used it (ML-Agents' order).
             if let Some((kl, target, step)) = kl_v {
                 self.beta = (self.beta + step * (kl - target)).max(0.0);

@@ -1,15 +1,15 @@
 //! The discriminator on the simulator: it learns to tell the expert from a random policy, and
 //! refuses demonstrations that do not fit the run.
 
-use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
-use mag_actor::env::Env;
-use mag_actor::expert::Expert;
-use mag_actor::rollout::{Recording, record};
-use mag_actor::scene::Scene;
 use mag_discriminator::config::{GailConfig, VailConfig};
 use mag_discriminator::gail::Discriminator;
 use mag_protocol::expert::ExpertSet;
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+use mag_sim::auv_env::{AuvEnv, AuvModel, Mode};
+use mag_sim::env::Env;
+use mag_sim::expert::Expert;
+use mag_sim::rollout::{Recording, record};
+use mag_sim::scene::Scene;
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;

@@ -13,7 +13,7 @@
 
 use burn::prelude::*;
 
-use crate::nets::{matrix, values};
+use crate::tensors::{matrix, values};
 
 const LOG2_E: f32 = std::f32::consts::LOG2_E;
 /// ln 2 split so that `n * LN2_HI` is exact for the |n| <= 126 used here (Cody and Waite).

@@ -20,7 +20,7 @@ use burn::prelude::*;
 use burn::tensor::{Distribution, Gradients};
 
 use crate::activations::{sigmoid, tanh};
-use crate::nets::{matrix, values};
+use crate::tensors::{matrix, values};
 
 /// Added to the forget gate's bias at initialisation. ML-Agents adds 1 to each of PyTorch's two
 /// LSTM biases, 2 in all; with the single bias here that is this value.

@@ -9,6 +9,7 @@ use burn::tensor::activation;
 use mag_protocol::snapshot::Activation;
 
 use crate::config::{Init, NetConfig};
+use crate::tensors::values;
 
 /// ln(2 pi).
 pub const LN_2PI: f32 = 1.837_877_1;
@@ -114,16 +115,6 @@ pub fn layer_values(l: &Linear, out: &mut Vec<f32>) {
     }
 }
 
-/// A `[rows, cols]` tensor from row-major values.
-pub fn matrix(values: Vec<f32>, rows: usize, cols: usize, device: &Device) -> Tensor<2> {
-    Tensor::from_data(TensorData::new(values, [rows, cols]), device)
-}
-
-/// Reads a tensor back as f32 values.
-pub fn values<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().try_to_vec::<f32>().expect("f32 tensor")
-}
-
 /// Per-dimension log-density of `a` under N(mean, exp(log_std)^2), `[B, A]`.
 pub fn normal_log_prob(a: Tensor<2>, mean: Tensor<2>, log_std: Tensor<2>) -> Tensor<2> {
     let z = (a - mean) / log_std.clone().exp();
@@ -219,6 +210,7 @@ pub fn merge_grads(into: &mut GradientsParams, mut from: GradientsParams, params
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::tensors::matrix;
 
     #[test]
     fn normal_log_prob_matches_the_closed_form() {

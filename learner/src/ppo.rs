@@ -23,12 +23,14 @@ use serde::{Deserialize, Serialize};
 use crate::config::{ExplorationNoise, MemoryConfig, PpoConfig, RatioClip};
 use crate::error::LearnerError;
 use crate::gae::{GaeInput, gae};
-use crate::lstm::Lstm;
-use crate::nets::{self, LN_2PI, Mlp, matrix, values};
+use crate::guarded_step::{Guard, guarded_step};
+use crate::lstm::{Lstm, Unrolled};
+use crate::nets::{self, LN_2PI, Mlp};
 use crate::nonfinite::NonFinite;
 use crate::normalizer::Normalizer;
 use crate::segment::Segment;
 use crate::state;
+use crate::tensors::{matrix, values};
 
 /// A reward signal the critic has a head for.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -269,6 +271,86 @@ impl Demos {
     }
 }
 
+/// The scheduled coefficients of one update.
+#[derive(Debug, Clone, Copy)]
+struct Knobs {
+    /// Ratio (and value) clipping range.
+    eps: f64,
+    /// Entropy bonus.
+    beta: f64,
+    /// Weight of the behavioural-cloning term.
+    bc: f64,
+}
+
+/// One minibatch's loss, the graph to differentiate, and what is measured of it.
+struct MinibatchLoss {
+    loss: Tensor<1>,
+    policy_loss: Tensor<1>,
+    value_loss: Tensor<1>,
+    bc_loss: Option<Tensor<1>>,
+    /// (r - 1) - ln r, the minibatch's mean (CleanRL's approx_kl).
+    kl: f64,
+    /// Fraction of ratios outside 1 +- epsilon.
+    clipfrac: f64,
+    /// Its policy's mean entropy (gSDE's depends on the state; 0 for Gaussian noise).
+    entropy: f64,
+    /// With memory, the LSTM's leaf and what its backward pass needs.
+    unrolled: Option<Unrolled>,
+}
+
+/// Sums of an update's statistics over its minibatches. The KL, clip fraction and entropy are
+/// also measured on the minibatch whose KL stopped the update; the losses and the norm only on
+/// those that stepped.
+#[derive(Default)]
+struct Sums {
+    policy_loss: f64,
+    value_loss: f64,
+    approx_kl: f64,
+    clipfrac: f64,
+    entropy: f64,
+    grad_norm: f64,
+    bc_loss: f64,
+    measured: u32,
+    taken: u32,
+}
+
+impl Sums {
+    fn measured(&mut self, l: &MinibatchLoss) {
+        self.approx_kl += l.kl;
+        self.clipfrac += l.clipfrac;
+        self.entropy += l.entropy;
+        self.measured += 1;
+    }
+
+    fn taken(&mut self, l: &MinibatchLoss, norm: f64) {
+        self.policy_loss += f64::from(l.policy_loss.clone().into_scalar::<f32>());
+        self.value_loss += f64::from(l.value_loss.clone().into_scalar::<f32>());
+        self.grad_norm += norm;
+        if let Some(b) = &l.bc_loss {
+            self.bc_loss += f64::from(b.clone().into_scalar::<f32>());
+        }
+        self.taken += 1;
+    }
+
+    /// The means into `stats`; the entropy from `log_std` where it does not depend on the state
+    /// (Gaussian noise), else the minibatches' mean.
+    fn write(self, stats: &mut PpoStats, log_std: Option<&[f32]>) {
+        let k = f64::from(self.taken.max(1));
+        let measured = f64::from(self.measured.max(1));
+        stats.policy_loss = self.policy_loss / k;
+        stats.value_loss = self.value_loss / k;
+        stats.approx_kl = self.approx_kl / measured;
+        stats.clipfrac = self.clipfrac / measured;
+        stats.grad_norm = self.grad_norm / k;
+        stats.bc_loss = self.bc_loss / k;
+        stats.minibatches = self.taken;
+        stats.entropy = match log_std {
+            Some(ls) => ls.iter().map(|ls| f64::from(ls + 0.5 + 0.5 * LN_2PI)).sum(),
+            None => self.entropy / measured,
+        };
+    }
+}
+
 /// One minibatch: its rows of [`Rows`], and with memory its sequences as the policy takes them.
 struct Minibatch {
     rows: Vec<usize>,
@@ -451,8 +533,7 @@ impl Ppo {
         stats.beta = beta;
         stats.steps = n;
 
-        let (od, ad, ns) = (self.obs_dim, self.act_dim, self.signals.len());
-        let (steps, size) = self.cfg.memory.map_or((1, 0), |m| (m.sequence_length as usize, m.size as usize));
+        let gsde = self.cfg.exploration == ExplorationNoise::Gsde;
         // The unit of shuffling: a step, or with memory a whole sequence.
         let (units, per_minibatch) = match self.cfg.memory {
             Some(m) => (rows.sequences.len(), bs / m.sequence_length as usize),
@@ -460,168 +541,167 @@ impl Ppo {
         };
         let mut order: Vec<usize> = (0..units).collect();
         let per_epoch = units / per_minibatch;
-        let (mut sum_pl, mut sum_vl, mut sum_kl, mut sum_cf, mut sum_gn, mut sum_bc, mut taken) =
-            (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0u32);
-        let gsde = self.cfg.exploration == ExplorationNoise::Gsde;
-        let mut sum_entropy = 0.0;
+        let knobs = Knobs { eps, beta, bc };
+        let mut sums = Sums::default();
         'epochs: for _ in 0..self.cfg.epochs {
             order.shuffle(&mut self.rng);
             for mb in 0..per_epoch {
                 let batch = self.minibatch(&rows, &order[mb * per_minibatch..(mb + 1) * per_minibatch]);
-                let idx = &batch.rows;
-                let gather = |src: &[f32], w: usize| -> Vec<f32> {
-                    let mut out = Vec::with_capacity(idx.len() * w);
-                    for &i in idx {
-                        out.extend_from_slice(&src[i * w..(i + 1) * w]);
-                    }
-                    out
-                };
-                // The behavioural-cloning term's expert pairs go through the policy together with
-                // the minibatch: one pass for both rows.
-                let demo = match &self.demos {
-                    Some(demos) if bc > 0.0 => {
-                        Some(demos.sample(&mut self.rng, &self.normalizer, bs, steps)?)
-                    }
-                    _ => None,
-                };
-                let d = &self.device;
-                let rows_mb = idx.len();
-                let obs_rows = gather(&rows.obs, od);
-                let obs = matrix(obs_rows.clone(), rows_mb, od, d);
-                let act = matrix(gather(&rows.actions, ad), rows_mb, ad, d);
-                let old_lp = matrix(gather(&rows.old_log_probs, ad), rows_mb, ad, d);
-                let old_v = matrix(gather(&rows.old_values, ns), rows_mb, ns, d);
-                let ret = matrix(gather(&rows.returns, ns), rows_mb, ns, d);
-                let adv = matrix(gather(&rows.advantages, 1), rows_mb, 1, d);
-
-                let m = &self.model;
-                // The minibatch's rows as the policy takes them (with memory: its sequences,
-                // padded), then the expert rows.
-                let (first, mut policy_in, mut memories) = match &batch.sequences {
-                    Some(seqs) => (seqs.obs.len() / od, seqs.obs.clone(), seqs.memories.clone()),
-                    None => (rows_mb, obs_rows, Vec::new()),
-                };
-                let demo_actions = demo.map(|(demo_obs, demo_actions)| {
-                    policy_in.extend_from_slice(&demo_obs);
-                    memories.resize(memories.len() + demo_obs.len() / od / steps * size, 0.0);
-                    demo_actions
-                });
-                let policy_rows = policy_in.len() / od;
-                let hidden =
-                    m.policy.forward(matrix(policy_in, policy_rows, od, d), self.cfg.policy.activation);
-                // With memory the LSTM's outputs are a leaf of this graph (see `lstm`).
-                let (features, unrolled) = match &m.memory {
-                    Some(lstm) => {
-                        let u = lstm.unroll(hidden, steps, &memories);
-                        (u.h.clone(), Some(u))
-                    }
-                    None => (hidden, None),
-                };
-                let means = m.mean.forward(features.clone());
-                let own = |t: Tensor<2>| match &batch.sequences {
-                    Some(seqs) => seqs.valid(t.narrow(0, 0, first)),
-                    None => t.narrow(0, 0, first),
-                };
-                let mean = own(means.clone());
-                let log_std = m.row_log_std(self.cfg.exploration, own(features));
-                let mut lp = nets::normal_log_prob(act, mean, log_std.clone());
-                let mut old = old_lp;
-                if self.cfg.ratio_clip == RatioClip::Joint {
-                    lp = lp.sum_dim(1);
-                    old = old.sum_dim(1);
-                }
-                let width = lp.dims()[1];
-                let log_ratio = lp - old;
-                let ratio = log_ratio.clone().exp();
-                let adv_w = adv.expand([rows_mb, width]);
-                let s1 = ratio.clone() * adv_w.clone();
-                let s2 = ratio.clone().clamp(1.0 - eps, 1.0 + eps) * adv_w;
-                let policy_loss = s1.min_pair(s2).mean().neg();
-
-                let v = m.values.forward(m.critic.forward(obs, self.cfg.critic.activation));
-                let err = (ret.clone() - v.clone()).powi_scalar(2);
-                let value_loss = if self.cfg.value_clip {
-                    let clipped = old_v.clone() + (v - old_v).clamp(-eps, eps);
-                    err.max_pair((ret - clipped).powi_scalar(2)).mean()
-                } else {
-                    err.mean()
-                };
-                // Mean over the rows of sum_j (log sigma_j + (1 + ln 2 pi) / 2).
-                let entropy = log_std.sum_dim(1).mean().add_scalar(ad as f32 * (0.5 + 0.5 * LN_2PI));
-                let entropy_value = if gsde { f64::from(entropy.clone().into_scalar::<f32>()) } else { 0.0 };
-                let mut loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
-                    - entropy.mul_scalar(beta);
-                // mean((mu(s_E) - a_E)^2) over the expert pairs.
-                let bc_loss = demo_actions.map(|demo_actions| {
-                    let demo_rows = demo_actions.len() / ad;
-                    let l = (means.narrow(0, first, demo_rows) - matrix(demo_actions, demo_rows, ad, d))
-                        .powi_scalar(2)
-                        .mean();
-                    loss = loss.clone() + l.clone().mul_scalar(bc);
-                    l
-                });
-
-                let (r, lr_vals) = (values(ratio), values(log_ratio));
-                let kl = r.iter().zip(&lr_vals).map(|(r, l)| f64::from((r - 1.0) - l)).sum::<f64>()
-                    / r.len() as f64;
-                let clipfrac =
-                    r.iter().filter(|r| (**r - 1.0).abs() as f64 > eps).count() as f64 / r.len() as f64;
-                if self.cfg.kl_delta > 0.0 && kl > self.cfg.kl_delta {
+                let mut l = self.minibatch_loss(&rows, &batch, knobs)?;
+                if self.cfg.kl_delta > 0.0 && l.kl > self.cfg.kl_delta {
                     stats.kl_stopped = true;
-                    sum_kl += kl;
-                    sum_entropy += entropy_value;
-                    sum_cf += clipfrac;
+                    sums.measured(&l);
                     break 'epochs;
                 }
-                let loss_value = f64::from(loss.clone().into_scalar::<f32>());
-                let backward = loss.backward();
-                let before = unrolled.map(|u| u.backward(&backward, &self.model));
+                let loss_value = f64::from(l.loss.clone().into_scalar::<f32>());
+                let backward = l.loss.clone().backward();
+                let before = l.unrolled.take().map(|u| u.backward(&backward, &self.model));
                 let mut grads = GradientsParams::from_grads(backward, &self.model);
                 if let Some(before) = before {
                     nets::merge_grads(&mut grads, before, &self.params);
                 }
-                let norm = nets::grad_norm(&grads, &self.params);
-                if !loss_value.is_finite() || !norm.is_finite() {
+                let guard = Guard {
+                    params: &self.params,
+                    max_grad_norm: self.cfg.max_grad_norm,
+                    nonfinite: &mut self.counters.nonfinite,
+                    max_nonfinite: self.cfg.max_nonfinite,
+                };
+                let Some(norm) =
+                    guarded_step(&mut self.optim, lr, &mut self.model, grads, loss_value, guard)?
+                else {
                     stats.nonfinite_skipped += 1;
-                    self.counters.nonfinite.skip(self.cfg.max_nonfinite)?;
                     continue;
-                }
+                };
                 self.counters.nonfinite.good();
-                nets::clip_grad_norm(&mut grads, &self.params, norm, self.cfg.max_grad_norm);
-                self.model = self.optim.step(lr, self.model.clone(), grads);
-                sum_pl += f64::from(policy_loss.into_scalar::<f32>());
-                sum_vl += f64::from(value_loss.into_scalar::<f32>());
-                sum_kl += kl;
-                sum_cf += clipfrac;
-                sum_entropy += entropy_value;
-                sum_gn += norm;
-                if let Some(l) = bc_loss {
-                    sum_bc += f64::from(l.into_scalar::<f32>());
-                }
-                taken += 1;
+                sums.measured(&l);
+                sums.taken(&l, norm);
             }
         }
         if !nets::all_finite(&self.model) {
             return Err(LearnerError::NonFiniteWeights);
         }
-        let k = f64::from(taken.max(1));
-        stats.policy_loss = sum_pl / k;
-        stats.value_loss = sum_vl / k;
-        stats.approx_kl = sum_kl / f64::from(taken + u32::from(stats.kl_stopped)).max(1.0);
-        stats.clipfrac = sum_cf / f64::from(taken + u32::from(stats.kl_stopped)).max(1.0);
-        stats.grad_norm = sum_gn / k;
-        stats.bc_loss = sum_bc / k;
-        stats.minibatches = taken;
-        // gSDE's entropy depends on the state: its mean over the minibatches the update took.
-        stats.entropy = if gsde {
-            sum_entropy / f64::from(taken + u32::from(stats.kl_stopped)).max(1.0)
-        } else {
-            values(self.model.log_std.val()).iter().map(|ls| f64::from(ls + 0.5 + 0.5 * LN_2PI)).sum()
-        };
+        let log_std = (!gsde).then(|| values(self.model.log_std.val()));
+        sums.write(&mut stats, log_std.as_deref());
         self.counters.env_steps += n as u64;
         self.counters.updates += 1;
         self.counters.policy_version += 1;
         Ok(stats)
+    }
+
+    /// The loss of one minibatch: clipped surrogate, value loss, entropy bonus and, with
+    /// demonstrations, the behavioural-cloning term; and what is measured of it.
+    fn minibatch_loss(
+        &mut self,
+        rows: &Rows,
+        batch: &Minibatch,
+        k: Knobs,
+    ) -> Result<MinibatchLoss, LearnerError> {
+        let (od, ad, ns, bs) = (self.obs_dim, self.act_dim, self.signals.len(), self.cfg.batch_size as usize);
+        let (steps, size) = self.cfg.memory.map_or((1, 0), |m| (m.sequence_length as usize, m.size as usize));
+        let idx = &batch.rows;
+        let gather = |src: &[f32], w: usize| -> Vec<f32> {
+            let mut out = Vec::with_capacity(idx.len() * w);
+            for &i in idx {
+                out.extend_from_slice(&src[i * w..(i + 1) * w]);
+            }
+            out
+        };
+        // The behavioural-cloning term's expert pairs go through the policy together with the
+        // minibatch: one pass for both rows.
+        let demo = match &self.demos {
+            Some(demos) if k.bc > 0.0 => Some(demos.sample(&mut self.rng, &self.normalizer, bs, steps)?),
+            _ => None,
+        };
+        let d = &self.device;
+        let rows_mb = idx.len();
+        let obs_rows = gather(&rows.obs, od);
+        let obs = matrix(obs_rows.clone(), rows_mb, od, d);
+        let act = matrix(gather(&rows.actions, ad), rows_mb, ad, d);
+        let old_lp = matrix(gather(&rows.old_log_probs, ad), rows_mb, ad, d);
+        let old_v = matrix(gather(&rows.old_values, ns), rows_mb, ns, d);
+        let ret = matrix(gather(&rows.returns, ns), rows_mb, ns, d);
+        let adv = matrix(gather(&rows.advantages, 1), rows_mb, 1, d);
+
+        let m = &self.model;
+        // The minibatch's rows as the policy takes them (with memory: its sequences, padded),
+        // then the expert rows.
+        let (first, mut policy_in, mut memories) = match &batch.sequences {
+            Some(seqs) => (seqs.obs.len() / od, seqs.obs.clone(), seqs.memories.clone()),
+            None => (rows_mb, obs_rows, Vec::new()),
+        };
+        let demo_actions = demo.map(|(demo_obs, demo_actions)| {
+            policy_in.extend_from_slice(&demo_obs);
+            memories.resize(memories.len() + demo_obs.len() / od / steps * size, 0.0);
+            demo_actions
+        });
+        let policy_rows = policy_in.len() / od;
+        let hidden = m.policy.forward(matrix(policy_in, policy_rows, od, d), self.cfg.policy.activation);
+        // With memory the LSTM's outputs are a leaf of this graph (see `lstm`).
+        let (features, unrolled) = match &m.memory {
+            Some(lstm) => {
+                let u = lstm.unroll(hidden, steps, &memories);
+                (u.h.clone(), Some(u))
+            }
+            None => (hidden, None),
+        };
+        let means = m.mean.forward(features.clone());
+        let own = |t: Tensor<2>| match &batch.sequences {
+            Some(seqs) => seqs.valid(t.narrow(0, 0, first)),
+            None => t.narrow(0, 0, first),
+        };
+        let mean = own(means.clone());
+        let log_std = m.row_log_std(self.cfg.exploration, own(features));
+        let mut lp = nets::normal_log_prob(act, mean, log_std.clone());
+        let mut old = old_lp;
+        if self.cfg.ratio_clip == RatioClip::Joint {
+            lp = lp.sum_dim(1);
+            old = old.sum_dim(1);
+        }
+        let width = lp.dims()[1];
+        let log_ratio = lp - old;
+        let ratio = log_ratio.clone().exp();
+        let adv_w = adv.expand([rows_mb, width]);
+        let s1 = ratio.clone() * adv_w.clone();
+        let s2 = ratio.clone().clamp(1.0 - k.eps, 1.0 + k.eps) * adv_w;
+        let policy_loss = s1.min_pair(s2).mean().neg();
+
+        let v = m.values.forward(m.critic.forward(obs, self.cfg.critic.activation));
+        let err = (ret.clone() - v.clone()).powi_scalar(2);
+        let value_loss = if self.cfg.value_clip {
+            let clipped = old_v.clone() + (v - old_v).clamp(-k.eps, k.eps);
+            err.max_pair((ret - clipped).powi_scalar(2)).mean()
+        } else {
+            err.mean()
+        };
+        // Mean over the rows of sum_j (log sigma_j + (1 + ln 2 pi) / 2).
+        let entropy = log_std.sum_dim(1).mean().add_scalar(ad as f32 * (0.5 + 0.5 * LN_2PI));
+        let gsde = self.cfg.exploration == ExplorationNoise::Gsde;
+        let entropy_value = if gsde { f64::from(entropy.clone().into_scalar::<f32>()) } else { 0.0 };
+        let mut loss = policy_loss.clone() + value_loss.clone().mul_scalar(self.cfg.value_coef)
+            - entropy.mul_scalar(k.beta);
+        // mean((mu(s_E) - a_E)^2) over the expert pairs.
+        let bc_loss = demo_actions.map(|demo_actions| {
+            let demo_rows = demo_actions.len() / ad;
+            let l = (means.narrow(0, first, demo_rows) - matrix(demo_actions, demo_rows, ad, d))
+                .powi_scalar(2)
+                .mean();
+            loss = loss.clone() + l.clone().mul_scalar(k.bc);
+            l
+        });
+
+        let (r, lr_vals) = (values(ratio), values(log_ratio));
+        let kl = r.iter().zip(&lr_vals).map(|(r, l)| f64::from((r - 1.0) - l)).sum::<f64>() / r.len() as f64;
+        let clipfrac = r.iter().filter(|r| (**r - 1.0).abs() as f64 > k.eps).count() as f64 / r.len() as f64;
+        Ok(MinibatchLoss {
+            loss,
+            policy_loss,
+            value_loss,
+            bc_loss,
+            kl,
+            clipfrac,
+            entropy: entropy_value,
+            unrolled,
+        })
     }
 
     /// One minibatch of `picked` units (steps, or with memory sequences).

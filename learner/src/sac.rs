@@ -16,11 +16,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::config::{ExplorationNoise, SacConfig};
 use crate::error::LearnerError;
-use crate::nets::{self, LN_2PI, Mlp, matrix, values};
+use crate::guarded_step::{Guard, guarded_step};
+use crate::nets::{self, LN_2PI, Mlp};
 use crate::nonfinite::NonFinite;
 use crate::normalizer::Normalizer;
 use crate::replay::Replay;
 use crate::state;
+use crate::tensors::{matrix, values};
 use crate::twin_q::TwinQ;
 
 /// Keeps log(1 - tanh(u)^2) finite at saturation.
@@ -247,11 +249,6 @@ impl Sac {
         (0..n).map(|_| self.rng.sample::<f32, _>(rand_distr::StandardNormal)).collect()
     }
 
-    fn skip(&mut self, stats: &mut SacStats) -> Result<(), LearnerError> {
-        stats.nonfinite_skipped += 1;
-        self.counters.nonfinite.skip(self.cfg.max_nonfinite)
-    }
-
     /// One gradient update of critics, actor and temperature on a uniform minibatch.
     pub fn update(&mut self) -> Result<SacStats, LearnerError> {
         let (bs, od, ad) = (self.cfg.batch_size as usize, self.obs_dim, self.act_dim);
@@ -301,12 +298,18 @@ impl Sac {
         let q_loss = (q - y.unsqueeze_dim::<3>(0)).powi_scalar(2).mean().mul_scalar(2.0);
         let q_loss_v = f64::from(q_loss.clone().into_scalar::<f32>());
         let grads = GradientsParams::from_grads(q_loss.backward(), &self.critics);
-        let norm = nets::grad_norm(&grads, &self.q_params);
-        if !q_loss_v.is_finite() || !norm.is_finite() {
-            self.skip(&mut stats)?;
+        let guard = Guard {
+            params: &self.q_params,
+            max_grad_norm: 0.0,
+            nonfinite: &mut self.counters.nonfinite,
+            max_nonfinite: cfg.max_nonfinite,
+        };
+        if guarded_step(&mut self.q_optim, cfg.q_learning_rate, &mut self.critics, grads, q_loss_v, guard)?
+            .is_none()
+        {
+            stats.nonfinite_skipped += 1;
             return Ok(stats);
         }
-        self.critics = self.q_optim.step(cfg.q_learning_rate, self.critics.clone(), grads);
         stats.q_loss = q_loss_v;
 
         // Actor: maximise min Q - alpha log pi through frozen critics.
@@ -319,12 +322,25 @@ impl Sac {
         let mean_logp = f64::from(logp.mean().into_scalar::<f32>());
         let mut grads = actor_loss.backward();
         let grads = GradientsParams::from_module(&mut grads, &self.actor);
-        let norm = nets::grad_norm(&grads, &self.actor_params);
-        if !actor_loss_v.is_finite() || !norm.is_finite() {
-            self.skip(&mut stats)?;
+        let guard = Guard {
+            params: &self.actor_params,
+            max_grad_norm: 0.0,
+            nonfinite: &mut self.counters.nonfinite,
+            max_nonfinite: cfg.max_nonfinite,
+        };
+        if guarded_step(
+            &mut self.actor_optim,
+            cfg.learning_rate,
+            &mut self.actor,
+            grads,
+            actor_loss_v,
+            guard,
+        )?
+        .is_none()
+        {
+            stats.nonfinite_skipped += 1;
             return Ok(stats);
         }
-        self.actor = self.actor_optim.step(cfg.learning_rate, self.actor.clone(), grads);
         stats.actor_loss = actor_loss_v;
         stats.entropy = -mean_logp;
 

@@ -93,7 +93,7 @@ impl TwinQ {
     pub fn layer_values(&self, net: usize) -> Vec<(Vec<f32>, Vec<f32>)> {
         let part = |t: Tensor<3>| {
             let [_, r, c] = t.dims();
-            nets::values(t.narrow(0, net, 1).reshape([r * c]))
+            crate::tensors::values(t.narrow(0, net, 1).reshape([r * c]))
         };
         self.layers.iter().map(|l| (part(l.weight.val()), part(l.bias.val()))).collect()
     }

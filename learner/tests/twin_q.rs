@@ -2,7 +2,8 @@
 
 use burn::module::Module;
 use mag_learner::config::NetConfig;
-use mag_learner::nets::{self, matrix, values};
+use mag_learner::nets;
+use mag_learner::tensors::{matrix, values};
 use mag_learner::twin_q::TwinQ;
 use mag_protocol::snapshot::Activation;
 use rand::{Rng, SeedableRng};

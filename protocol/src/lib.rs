@@ -17,14 +17,17 @@ pub mod demo;
 pub mod expert;
 pub mod exploration;
 pub mod floats;
+#[cfg(feature = "transport")]
 pub mod handshake;
 pub mod hash;
 pub mod keys;
 pub mod message;
 pub mod run_dir;
+#[cfg(feature = "transport")]
 pub mod secure;
 pub mod seeds;
 pub mod snapshot;
 pub mod spaces;
 pub mod stats;
+#[cfg(feature = "transport")]
 pub mod transport;

@@ -6,8 +6,8 @@
 use std::path::Path;
 
 use anyhow::Context;
-use mag_actor::eval::Trace;
-use mag_actor::scene::Scene;
+use mag_sim::eval::Trace;
+use mag_sim::scene::Scene;
 use plotters::style::RGBColor;
 
 use super::results::{Outcome, Results};

@@ -20,14 +20,14 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use mag_actor::eval::{EvalSettings, evaluate, paper_style};
-use mag_actor::expert::Expert;
-use mag_actor::scene::Scene;
 use mag_protocol::demo::Demonstrations;
 use mag_protocol::run_dir::{self, RunDir};
+use mag_sim::eval::{EvalSettings, evaluate, paper_style};
+use mag_sim::expert::Expert;
+use mag_sim::scene::Scene;
 
-use crate::learn::Eval;
 use crate::run_config::RunConfig;
+use crate::run_end::FinalTest;
 use crate::summary::ExpertSummary;
 pub use suite::Suite;
 use suite::{Spec, algorithm_label};
@@ -343,14 +343,14 @@ fn run_job(job: &Job, out: &Path, len: suite::Lengths, bar: &ProgressBar) -> any
     match job {
         Job::Run(spec) => {
             let scene = Scene::load(&spec.scene)?;
-            let eval = Eval { episodes: len.eval_episodes, steps: len.eval_steps };
+            let test = FinalTest { episodes: len.eval_episodes, steps: len.eval_steps };
             let mut cfg = spec.cfg.clone();
             if spec.uses_demos() {
                 cfg.demos = vec![suite::demo_file(out, &spec.scene_name, spec.seed)];
             }
-            let (summary, trace) = crate::learn::learn(&cfg, &scene, dir, Some(eval), bar)?;
+            let (summary, trace) = crate::learn::learn(&cfg, &scene, dir, Some(test), bar)?;
             if let Some(t) = trace {
-                results::write_trace(&RunDir::new(dir).trace(), &t)?;
+                crate::trace::write_trace(&RunDir::new(dir).trace(), &t)?;
             }
             let test = summary.tracking().context("the run's summary has no tracking test")?;
             Ok(format!(
@@ -368,7 +368,7 @@ fn run_job(job: &Job, out: &Path, len: suite::Lengths, bar: &ProgressBar) -> any
             let seed = mag_protocol::seeds::evaluation(*seed);
             let settings = EvalSettings { episodes: len.eval_episodes, steps: len.eval_steps, seed };
             let (report, traces) = evaluate(cfg, scene.config_hash(), &mut expert, None, settings)?;
-            results::write_trace(&RunDir::new(dir).trace(), &traces[0])?;
+            crate::trace::write_trace(&RunDir::new(dir).trace(), &traces[0])?;
             let (paper, _) = paper_style(cfg, scene.config_hash(), &mut expert, seed)?;
             let line = format!(
                 "d {:.2} m, paper-style d {:.2} m",

@@ -6,7 +6,7 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use mag_actor::eval::TrackingSummary;
+use mag_sim::eval::TrackingSummary;
 
 use super::figures;
 use super::paper;
@@ -577,7 +577,7 @@ fn memory_table(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
 /// The scenes' `near_distance`: "3 m" when they share one, else per scene.
 fn near_distances(r: &Results) -> String {
     let of = |given: &String| {
-        mag_actor::scene::Scene::load(given).ok().and_then(|s| s.auv().ok().map(|c| c.episode.near_distance))
+        mag_sim::scene::Scene::load(given).ok().and_then(|s| s.auv().ok().map(|c| c.episode.near_distance))
     };
     let d: Vec<Option<f64>> = r.given.iter().map(of).collect();
     let show = |d: &Option<f64>| d.map_or("?".into(), |d| format!("{d} m"));
@@ -604,8 +604,8 @@ const DEPARTURES: &str = "## Departures from the paper\n\n\
 The simulator, the expert, the observation, the scenes' details, the training settings that differ from the \
 paper (20 PPO passes per buffer, behavioural cloning beside GAIL, the termination-bias remedy, SAC's update \
 frequency, feed-forward policies in Tables 1-4, the paper's memory in a section of its own) and how results are reported (mean ± std over seeds, one CPU core per run) differ from \
-the paper as the project's README says, with the reasons and the figures behind them: \
-[README.md, \"Where this differs from the paper, and why\"](../../README.md#where-this-differs-from-the-paper-and-why). \
+the paper as the project's docs/paper.md says, with the reasons and the figures behind them: \
+[docs/paper.md, \"Where this differs from the paper, and why\"](../../docs/paper.md#where-this-differs-from-the-paper-and-why). \
 Particular to this report:\n\n";
 
 #[cfg(test)]

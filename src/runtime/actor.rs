@@ -3,8 +3,8 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use mag_actor::scene::Scene;
 use mag_actor::service::{self, ActorSettings};
+use mag_sim::scene::Scene;
 
 use super::net::{self, NetArgs};
 use crate::run_config::RunConfig;

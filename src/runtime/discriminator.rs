@@ -4,11 +4,11 @@
 use std::path::PathBuf;
 
 use clap::Args;
-use mag_actor::scene::Scene;
 use mag_discriminator::service::{self, DiscriminatorSettings};
 use mag_protocol::expert::ExpertSet;
 use mag_protocol::run_dir::RunDir;
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+use mag_sim::scene::Scene;
 
 use super::net::{self, NetArgs};
 use crate::run_config::RunConfig;

@@ -6,10 +6,10 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Args;
-use mag_actor::scene::Scene;
 use mag_learner::service::{self, LearnerSettings};
 use mag_protocol::run_dir::RunDir;
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
+use mag_sim::scene::Scene;
 
 use super::net::{self, NetArgs};
 use crate::run_config::RunConfig;

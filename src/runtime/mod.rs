@@ -6,7 +6,6 @@ pub mod actor;
 pub mod denials;
 pub mod discriminator;
 pub mod learner;
-pub mod ledger;
 pub mod monitor;
 pub mod net;
 pub mod router;

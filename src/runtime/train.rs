@@ -11,20 +11,22 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use mag_actor::scene::Scene;
 use mag_learner::service::accounting::BooksReport;
 use mag_learner::trainer::TrainingSummary;
+use mag_protocol::keys::{Role, RunKeys};
 use mag_protocol::run_dir::{self, RunDir};
 use mag_protocol::secure::{Principal, SecureDir};
 use mag_protocol::snapshot::PolicySnapshot;
 use mag_protocol::transport::{self, JsonSubscriber, Mode, Secure, TransportConfig};
+use mag_sim::scene::Scene;
 use nix::sys::prctl;
 use nix::sys::signal::{self, Signal};
 use nix::unistd::Pid;
 
-use super::ledger::ReportCheck;
 use super::net;
+use crate::ledger::ReportCheck;
 use crate::run_config::{Overrides, RunConfig};
+use crate::run_end::{self, FinalTest};
 use crate::summary::{Restarts, RunSummary, RuntimeReport};
 
 #[derive(Args, Debug)]
@@ -140,308 +142,391 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     // Listening from the start: a signal while the demonstrations are recorded still stops the
     // run cleanly.
     let mut shutdown = net::shutdown_signal();
-    let o = Overrides {
-        scene: a.scene.clone(),
-        steps: a.steps,
-        seed: a.seed,
-        actors: a.actors,
-        ..Overrides::default()
-    };
-    let cfg = RunConfig::load_with(&a.config, &o)?;
-    let scene = Scene::load(&cfg.scene)?;
-    scene.auv().context("mag train runs the AUV scenes (use mag learn for pendulum)")?;
-    let out = a.out.clone();
-    let run_dir = RunDir::new(&out);
-    let logs = run_dir.logs();
-    std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
-    // Reports of an earlier `mag train` in this folder are of actors this run's books never saw.
-    match std::fs::remove_dir_all(run_dir.actors()) {
-        Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
-            return Err(e).with_context(|| format!("clearing {}", run_dir.actors().display()));
-        }
-        _ => {}
-    }
-    std::fs::create_dir_all(run_dir.actors())
-        .with_context(|| format!("creating {}", run_dir.actors().display()))?;
-    let config_path = run_dir.config();
-    std::fs::write(&config_path, cfg.to_toml())
-        .with_context(|| format!("writing {}", config_path.display()))?;
-    if cfg.algorithm.uses_gail() {
-        crate::demo::expert_set(&cfg, &scene, &run_dir)?;
-    }
-    let run_id = a.run.clone().unwrap_or_else(|| {
-        out.file_name().map_or("train".into(), |n| {
-            n.to_string_lossy()
-                .chars()
-                .filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_')
-                .collect()
-        })
-    });
-    let port = if a.port == 0 { free_port()? } else { a.port };
-    let s = |v: &str| v.to_owned();
-    // Plain: the learner listens and the others are its peers. Secure: a router listens and
-    // everyone is its client, so that its access rules see every message.
-    let (endpoint, secure) = match &a.secure {
-        None => (format!("tcp/127.0.0.1:{port}"), Vec::new()),
-        Some(dir) => {
-            // A missing file is said now, not in every child's log.
-            for p in [Principal::Router, Principal::Learner, Principal::Actor, Principal::Monitor] {
-                SecureDir::new(dir).settings(p)?;
-            }
-            (format!("quic/127.0.0.1:{port}"), vec![s("--secure"), dir.display().to_string()])
-        }
-    };
-    let common = |extra: &[String]| -> Vec<String> {
-        let mut v = vec![s("--run"), run_id.clone(), s("--config"), config_path.display().to_string()];
-        v.extend_from_slice(extra);
-        v.extend_from_slice(&secure);
-        v
-    };
-    let learner_link = if a.secure.is_some() { s("--connect") } else { s("--listen") };
-    let mut learner_args = common(&[
-        s("--out"),
-        out.display().to_string(),
-        learner_link,
-        endpoint.clone(),
-        s("--lease"),
-        a.lease.to_string(),
-    ]);
-    if a.sample_only {
-        learner_args.push(s("--sample-only"));
-    }
-    let mut learner = Proc::new("learner", [vec![s("learner")], learner_args].concat(), &run_dir);
-    let mut disc = (cfg.algorithm.uses_gail() && !a.sample_only).then(|| {
-        Proc::new(
-            "discriminator",
-            [
-                vec![s("discriminator")],
-                common(&[s("--out"), out.display().to_string(), s("--connect"), endpoint.clone()]),
-            ]
-            .concat(),
-            &run_dir,
-        )
-    });
-    let mut actors: Vec<Proc> = (0..cfg.actors)
-        .map(|i| {
-            let report = run_dir.actor_report(i);
-            Proc::new(
-                &format!("actor-{i}"),
-                [
-                    vec![s("actor"), s("--id"), i.to_string()],
-                    common(&[s("--connect"), endpoint.clone(), s("--report"), report.display().to_string()]),
-                ]
-                .concat(),
-                &run_dir,
-            )
-        })
-        .collect();
-    let mut router = a.secure.as_ref().map(|dir| {
-        let args =
-            vec![s("router"), s("--listen"), endpoint.clone(), s("--secure"), dir.display().to_string()];
-        Proc::new("router", args, &run_dir)
-    });
-    let started = Instant::now();
-    // Peers connect once the learner (or, secure, the router) listens.
-    let first = match &mut router {
-        Some(r) => r,
-        None => &mut learner,
-    };
-    first.start()?;
-    let addr = format!("127.0.0.1:{port}");
-    let t = Instant::now();
-    // A QUIC (UDP) listener cannot be probed with a connection: the router says in its log when
-    // it listens.
-    let listening = |p: &Proc| match p.name.as_str() {
-        "router" => std::fs::read_to_string(&p.log).is_ok_and(|l| l.contains(" listening on ")),
-        _ => std::net::TcpStream::connect(&addr).is_ok(),
-    };
-    while !listening(first) {
-        if let Some(st) = first.ended() {
-            anyhow::bail!("the {} exited at start ({st}); see {}", first.name, first.log.display());
-        }
-        anyhow::ensure!(
-            t.elapsed() < Duration::from_secs(60),
-            "the {} did not listen on {endpoint} within 60 s",
-            first.name
-        );
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    if router.is_some() {
-        learner.start()?;
-    }
-    if let Some(d) = &mut disc {
-        d.start()?;
-    }
-    for p in &mut actors {
-        p.start()?;
-    }
-    eprintln!(
-        "mag train: run '{run_id}', {:?} on {}, {} steps, {} actor(s), seed {}; logs in {}",
-        cfg.algorithm,
-        cfg.scene,
-        cfg.steps,
-        cfg.actors,
-        cfg.seed,
-        logs.display()
-    );
-
-    let tc = TransportConfig {
-        mode: if a.secure.is_some() { Mode::Client } else { Mode::Peer },
-        connect: vec![endpoint.clone()],
-        secure: a.secure.as_ref().map(|d| Secure { dir: SecureDir::new(d), principal: Principal::Monitor }),
-        ..TransportConfig::default()
-    };
-    let session = transport::open(&tc).await?;
-    let keys = mag_protocol::keys::RunKeys::new(&run_id).map_err(|e| anyhow::anyhow!("run id: {e}"))?;
-    let metrics =
-        JsonSubscriber::declare(&session, keys.metrics(mag_protocol::keys::Role::Learner, 1), 64).await?;
-    let bar = crate::progress::bar(cfg.steps);
-    let mut latest = serde_json::Value::Null;
-    let mut interrupted = false;
-    loop {
-        tokio::select! {
-            r = metrics.recv() => { if let (_, Ok(v)) = r? { latest = v; } }
-            _ = tokio::time::sleep(Duration::from_millis(200)) => {}
-            _ = shutdown.changed() => { interrupted = true; }
-        }
-        if interrupted {
-            bar.abandon();
-            eprintln!(
-                "mag train: interrupted; stopping every process (the learner writes a final checkpoint)"
-            );
-            break;
-        }
-        if let Some(r) = &mut router
-            && let Some(st) = r.ended()
-        {
-            // Every process waits for it (clients retry their router): start it again.
-            r.restarts += 1;
-            anyhow::ensure!(
-                r.restarts <= 5,
-                "the router failed {} times; see {}",
-                r.restarts,
-                r.log.display()
-            );
-            bar.suspend(|| eprintln!("mag train: the router ended ({st}); restarting it"));
-            r.start()?;
-        }
-        if let Some(st) = learner.ended() {
-            let finished =
-                run_dir::read_json::<TrainingSummary>(&run_dir.learner_summary()).is_ok_and(|s| s.finished);
-            if st.success() && finished {
-                break;
-            }
-            learner.restarts += 1;
-            anyhow::ensure!(
-                learner.restarts <= 5,
-                "the learner failed {} times; see {}",
-                learner.restarts,
-                learner.log.display()
-            );
-            bar.suspend(|| {
-                eprintln!("mag train: the learner ended ({st}); restarting it from its checkpoint")
-            });
-            learner.start()?;
-        }
-        for p in actors.iter_mut().chain(disc.iter_mut()) {
-            if let Some(st) = p.ended() {
-                if st.success() {
-                    // A clean exit: it was told to stop (the learner finished).
-                    continue;
-                }
-                p.restarts += 1;
-                anyhow::ensure!(
-                    p.restarts <= 20,
-                    "{} failed {} times; see {}",
-                    p.name,
-                    p.restarts,
-                    p.log.display()
-                );
-                bar.suspend(|| eprintln!("mag train: {} ended ({st}); restarting it", p.name));
-                p.start()?;
-            }
-        }
-        if latest.is_object() {
-            let f = |k: &str| latest[k].as_f64().unwrap_or(f64::NAN);
-            bar.set_position(latest["env_steps"].as_u64().unwrap_or(0).min(cfg.steps));
-            let n = |k: &str| latest[k].as_u64().unwrap_or(0);
-            let m = crate::progress::message(
-                n("policy_version"),
-                n("episodes"),
-                f("episodic_return"),
-                f("capture_rate"),
-                f("sps"),
-            );
-            bar.set_message(m);
-        }
-    }
-    bar.finish_and_clear();
-    // Learner done (or interrupted): the actors got Control::Stop; give them time to leave.
-    let grace = Duration::from_secs(10);
-    if interrupted {
-        // Everyone at once: actors and discriminator exit on SIGTERM, the learner after its
-        // final checkpoint.
-        for p in actors.iter().chain(disc.iter()) {
-            p.signal(Signal::SIGTERM);
-        }
-        learner.stop(grace);
-    }
-    let t = Instant::now();
-    while actors.iter().any(|p| p.child.is_some()) && t.elapsed() < grace {
-        for p in &mut actors {
-            p.ended();
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
-    for p in actors.iter_mut().chain(disc.iter_mut()) {
-        p.stop(Duration::from_secs(5));
-    }
-    learner.stop(grace);
+    let mut sup = Supervisor::prepare(&a)?;
+    sup.start().await?;
+    let (session, metrics) = sup.monitor().await?;
+    let interrupted = sup.watch(&metrics, &mut shutdown).await?;
+    sup.stop(interrupted).await;
     // Every process has ended: a session that is slow to close loses nothing of the run.
     if let Err(e) = transport::close(session, transport::CLOSE_TIMEOUT).await {
         tracing::warn!("mag train's own zenoh session: {e}");
     }
-    if let Some(r) = &mut router {
+    if let Some(r) = &mut sup.router {
         r.stop(Duration::from_secs(5));
     }
-    let wall = started.elapsed().as_secs_f64();
+    sup.conclude(&a, interrupted)
+}
 
-    let training = run_dir::read_json::<TrainingSummary>(&run_dir.learner_summary())
-        .with_context(|| format!("the learner wrote no summary; see {}", learner.log.display()))?;
-    let mut accounting = run_dir::read_json::<BooksReport>(&run_dir.accounting())
-        .with_context(|| format!("the learner wrote no books; see {}", learner.log.display()))?;
-    let actor_reports = ReportCheck::of(&run_dir.actors(), &accounting.accounting)?;
-    for d in &actor_reports.disagreements {
+/// The supervisor of a `mag train` run: its processes, and what it watches them by.
+struct Supervisor {
+    cfg: RunConfig,
+    scene: Scene,
+    run_dir: RunDir,
+    run_id: String,
+    /// Where the learner (plain) or the router (secure) listens.
+    endpoint: String,
+    secure: Option<PathBuf>,
+    learner: Proc,
+    disc: Option<Proc>,
+    actors: Vec<Proc>,
+    router: Option<Proc>,
+    started: Instant,
+    bar: indicatif::ProgressBar,
+}
+
+impl Supervisor {
+    /// Reads the config, lays out the run folder (its config and demonstrations) and the
+    /// command line of every process.
+    fn prepare(a: &TrainArgs) -> anyhow::Result<Self> {
+        let o = Overrides {
+            scene: a.scene.clone(),
+            steps: a.steps,
+            seed: a.seed,
+            actors: a.actors,
+            ..Overrides::default()
+        };
+        let cfg = RunConfig::load_with(&a.config, &o)?;
+        let scene = Scene::load(&cfg.scene)?;
+        scene.auv().context("mag train runs the AUV scenes (use mag learn for pendulum)")?;
+        let run_dir = RunDir::new(&a.out);
+        let logs = run_dir.logs();
+        std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;
+        // Reports of an earlier `mag train` in this folder are of actors this run's books never saw.
+        match std::fs::remove_dir_all(run_dir.actors()) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                return Err(e).with_context(|| format!("clearing {}", run_dir.actors().display()));
+            }
+            _ => {}
+        }
+        std::fs::create_dir_all(run_dir.actors())
+            .with_context(|| format!("creating {}", run_dir.actors().display()))?;
+        run_end::begin(&run_dir, &cfg)?;
+        if cfg.algorithm.uses_gail() {
+            crate::demo::expert_set(&cfg, &scene, &run_dir)?;
+        }
+        let run_id = a.run.clone().unwrap_or_else(|| run_id_of(&a.out));
+        let port = if a.port == 0 { free_port()? } else { a.port };
+        // Plain: the learner listens and the others are its peers. Secure: a router listens and
+        // everyone is its client, so that its access rules see every message.
+        let endpoint = match &a.secure {
+            None => format!("tcp/127.0.0.1:{port}"),
+            Some(dir) => {
+                // A missing file is said now, not in every child's log.
+                for p in [Principal::Router, Principal::Learner, Principal::Actor, Principal::Monitor] {
+                    SecureDir::new(dir).settings(p)?;
+                }
+                format!("quic/127.0.0.1:{port}")
+            }
+        };
+        let procs = Procs::of(a, &cfg, &run_dir, &run_id, &endpoint);
+        Ok(Self {
+            bar: crate::progress::bar(cfg.steps),
+            cfg,
+            scene,
+            run_dir,
+            run_id,
+            endpoint,
+            secure: a.secure.clone(),
+            learner: procs.learner,
+            disc: procs.disc,
+            actors: procs.actors,
+            router: procs.router,
+            started: Instant::now(),
+        })
+    }
+
+    /// Starts the process that listens, waits until it does, then the others.
+    async fn start(&mut self) -> anyhow::Result<()> {
+        self.started = Instant::now();
+        // Peers connect once the learner (or, secure, the router) listens.
+        let first = match &mut self.router {
+            Some(r) => r,
+            None => &mut self.learner,
+        };
+        first.start()?;
+        let addr = self.endpoint.rsplit('/').next().unwrap_or_default().to_owned();
+        let t = Instant::now();
+        // A QUIC (UDP) listener cannot be probed with a connection: the router says in its log when
+        // it listens.
+        let listening = |p: &Proc| match p.name.as_str() {
+            "router" => std::fs::read_to_string(&p.log).is_ok_and(|l| l.contains(" listening on ")),
+            _ => std::net::TcpStream::connect(&addr).is_ok(),
+        };
+        while !listening(first) {
+            if let Some(st) = first.ended() {
+                anyhow::bail!("the {} exited at start ({st}); see {}", first.name, first.log.display());
+            }
+            anyhow::ensure!(
+                t.elapsed() < Duration::from_secs(60),
+                "the {} did not listen on {} within 60 s",
+                first.name,
+                self.endpoint
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        if self.router.is_some() {
+            self.learner.start()?;
+        }
+        for p in self.disc.iter_mut().chain(self.actors.iter_mut()) {
+            p.start()?;
+        }
+        let cfg = &self.cfg;
         eprintln!(
-            "mag train: actor {} ({}) says it published {:?}, the learner booked {:?}",
-            d.actor, d.incarnation, d.actor_says, d.learner_booked
+            "mag train: run '{}', {:?} on {}, {} steps, {} actor(s), seed {}; logs in {}",
+            self.run_id,
+            cfg.algorithm,
+            cfg.scene,
+            cfg.steps,
+            cfg.actors,
+            cfg.seed,
+            self.run_dir.logs().display()
         );
+        Ok(())
     }
-    accounting.balanced &= actor_reports.agrees();
-    let mut summary = RunSummary::new(&cfg, training);
-    summary.runtime = Some(RuntimeReport {
-        accounting,
-        actor_reports,
-        actors: cfg.actors,
-        restarts: Restarts {
-            learner: learner.restarts,
-            discriminator: disc.as_ref().map_or(0, |d| d.restarts),
-            actors: actors.iter().map(|p| p.restarts).sum::<u32>(),
-        },
-        run_wall_time_s: wall,
-        interrupted,
-    });
-    if a.eval_episodes > 0 && !interrupted && !a.sample_only {
-        let snap = PolicySnapshot::load(&run_dir.policy())?;
-        let seed = mag_protocol::seeds::evaluation(cfg.seed);
-        let tests = crate::eval::final_evaluation(&scene, snap, a.eval_episodes, a.eval_steps, seed)?;
-        summary.set_tests(tests.tracking, tests.paper_style);
+
+    /// Joins the run as a monitor of the learner's training metrics.
+    async fn monitor(&self) -> anyhow::Result<(transport::Session, JsonSubscriber)> {
+        let tc = TransportConfig {
+            mode: if self.secure.is_some() { Mode::Client } else { Mode::Peer },
+            connect: vec![self.endpoint.clone()],
+            secure: self
+                .secure
+                .as_ref()
+                .map(|d| Secure { dir: SecureDir::new(d), principal: Principal::Monitor }),
+            ..TransportConfig::default()
+        };
+        let session = transport::open(&tc).await?;
+        let keys = RunKeys::new(&self.run_id).map_err(|e| anyhow::anyhow!("run id: {e}"))?;
+        let metrics = JsonSubscriber::declare(&session, keys.metrics(Role::Learner, 1), 64).await?;
+        Ok((session, metrics))
     }
-    run_dir::write_json(&run_dir.summary(), &summary)?;
-    eprintln!(
-        "mag train: {} env steps in {wall:.1} s; wrote {}",
-        summary.training.env_steps,
-        run_dir.summary().display()
-    );
-    Ok(())
+
+    /// Shows progress and restarts what fails until the learner has finished; `true` if a
+    /// signal interrupted the run.
+    async fn watch(
+        &mut self,
+        metrics: &JsonSubscriber,
+        shutdown: &mut tokio::sync::watch::Receiver<bool>,
+    ) -> anyhow::Result<bool> {
+        let mut latest = serde_json::Value::Null;
+        loop {
+            tokio::select! {
+                r = metrics.recv() => { if let (_, Ok(v)) = r? { latest = v; } }
+                _ = tokio::time::sleep(Duration::from_millis(200)) => {}
+                _ = shutdown.changed() => {
+                    self.bar.abandon();
+                    eprintln!(
+                        "mag train: interrupted; stopping every process (the learner writes a final checkpoint)"
+                    );
+                    return Ok(true);
+                }
+            }
+            self.restart_router()?;
+            if self.on_learner_ended()? {
+                return Ok(false);
+            }
+            self.restart_failed()?;
+            self.show(&latest);
+        }
+    }
+
+    /// A router that ended is started again: every process waits for it (clients retry their
+    /// router).
+    fn restart_router(&mut self) -> anyhow::Result<()> {
+        let Some(r) = &mut self.router else { return Ok(()) };
+        let Some(st) = r.ended() else { return Ok(()) };
+        r.restarts += 1;
+        anyhow::ensure!(r.restarts <= 5, "the router failed {} times; see {}", r.restarts, r.log.display());
+        self.bar.suspend(|| eprintln!("mag train: the router ended ({st}); restarting it"));
+        r.start()
+    }
+
+    /// `true` once the learner has ended having finished the run; a learner that ended
+    /// otherwise is started again from its checkpoint.
+    fn on_learner_ended(&mut self) -> anyhow::Result<bool> {
+        let Some(st) = self.learner.ended() else { return Ok(false) };
+        let finished =
+            run_dir::read_json::<TrainingSummary>(&self.run_dir.learner_summary()).is_ok_and(|s| s.finished);
+        if st.success() && finished {
+            return Ok(true);
+        }
+        let l = &mut self.learner;
+        l.restarts += 1;
+        anyhow::ensure!(l.restarts <= 5, "the learner failed {} times; see {}", l.restarts, l.log.display());
+        self.bar
+            .suspend(|| eprintln!("mag train: the learner ended ({st}); restarting it from its checkpoint"));
+        self.learner.start()?;
+        Ok(false)
+    }
+
+    /// Starts again every actor or discriminator that failed; one that exited cleanly was told
+    /// to stop (the learner finished).
+    fn restart_failed(&mut self) -> anyhow::Result<()> {
+        for p in self.actors.iter_mut().chain(self.disc.iter_mut()) {
+            let Some(st) = p.ended() else { continue };
+            if st.success() {
+                continue;
+            }
+            p.restarts += 1;
+            anyhow::ensure!(
+                p.restarts <= 20,
+                "{} failed {} times; see {}",
+                p.name,
+                p.restarts,
+                p.log.display()
+            );
+            self.bar.suspend(|| eprintln!("mag train: {} ended ({st}); restarting it", p.name));
+            p.start()?;
+        }
+        Ok(())
+    }
+
+    /// The learner's latest training metrics on the progress bar.
+    fn show(&self, latest: &serde_json::Value) {
+        if !latest.is_object() {
+            return;
+        }
+        let f = |k: &str| latest[k].as_f64().unwrap_or(f64::NAN);
+        let n = |k: &str| latest[k].as_u64().unwrap_or(0);
+        self.bar.set_position(n("env_steps").min(self.cfg.steps));
+        let m = crate::progress::message(
+            n("policy_version"),
+            n("episodes"),
+            f("episodic_return"),
+            f("capture_rate"),
+            f("sps"),
+        );
+        self.bar.set_message(m);
+    }
+
+    /// Ends every process: after a finished run the actors got `Control::Stop` and are given
+    /// time to leave; after an interruption everyone is signalled at once (actors and the
+    /// discriminator exit on SIGTERM, the learner after its final checkpoint).
+    async fn stop(&mut self, interrupted: bool) {
+        self.bar.finish_and_clear();
+        let grace = Duration::from_secs(10);
+        if interrupted {
+            for p in self.actors.iter().chain(self.disc.iter()) {
+                p.signal(Signal::SIGTERM);
+            }
+            self.learner.stop(grace);
+        }
+        let t = Instant::now();
+        while self.actors.iter().any(|p| p.child.is_some()) && t.elapsed() < grace {
+            for p in &mut self.actors {
+                p.ended();
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        for p in self.actors.iter_mut().chain(self.disc.iter_mut()) {
+            p.stop(Duration::from_secs(5));
+        }
+        self.learner.stop(grace);
+    }
+
+    /// The run's summary from what the processes wrote, checked against the actors' reports,
+    /// with the final test of the trained policy.
+    fn conclude(&self, a: &TrainArgs, interrupted: bool) -> anyhow::Result<()> {
+        let wall = self.started.elapsed().as_secs_f64();
+        let (run_dir, log) = (&self.run_dir, self.learner.log.display());
+        let training = run_dir::read_json::<TrainingSummary>(&run_dir.learner_summary())
+            .with_context(|| format!("the learner wrote no summary; see {log}"))?;
+        let mut accounting = run_dir::read_json::<BooksReport>(&run_dir.accounting())
+            .with_context(|| format!("the learner wrote no books; see {log}"))?;
+        let actor_reports = ReportCheck::of(&run_dir.actors(), &accounting.accounting)?;
+        for d in &actor_reports.disagreements {
+            eprintln!(
+                "mag train: actor {} ({}) says it published {:?}, the learner booked {:?}",
+                d.actor, d.incarnation, d.actor_says, d.learner_booked
+            );
+        }
+        accounting.balanced &= actor_reports.agrees();
+        let mut summary = RunSummary::new(&self.cfg, training);
+        summary.runtime = Some(RuntimeReport {
+            accounting,
+            actor_reports,
+            actors: self.cfg.actors,
+            restarts: Restarts {
+                learner: self.learner.restarts,
+                discriminator: self.disc.as_ref().map_or(0, |d| d.restarts),
+                actors: self.actors.iter().map(|p| p.restarts).sum::<u32>(),
+            },
+            run_wall_time_s: wall,
+            interrupted,
+        });
+        let test = if a.eval_episodes > 0 && !interrupted && !a.sample_only {
+            let t = FinalTest { episodes: a.eval_episodes, steps: a.eval_steps };
+            Some((t, PolicySnapshot::load(&run_dir.policy())?))
+        } else {
+            None
+        };
+        let (summary, _) = run_end::conclude(run_dir, &self.cfg, &self.scene, summary, test)?;
+        eprintln!(
+            "mag train: {} env steps in {wall:.1} s; wrote {}",
+            summary.training.env_steps,
+            run_dir.summary().display()
+        );
+        Ok(())
+    }
+}
+
+/// A run id from the run folder's name: its letters, digits, '-' and '_'.
+fn run_id_of(out: &std::path::Path) -> String {
+    out.file_name().map_or("train".into(), |n| {
+        n.to_string_lossy().chars().filter(|c| c.is_ascii_alphanumeric() || *c == '-' || *c == '_').collect()
+    })
+}
+
+/// Every process of a run, with its command line.
+struct Procs {
+    learner: Proc,
+    disc: Option<Proc>,
+    actors: Vec<Proc>,
+    router: Option<Proc>,
+}
+
+impl Procs {
+    fn of(a: &TrainArgs, cfg: &RunConfig, run_dir: &RunDir, run_id: &str, endpoint: &str) -> Self {
+        let s = |v: &str| v.to_owned();
+        let out = a.out.display().to_string();
+        let secure = match &a.secure {
+            Some(dir) => vec![s("--secure"), dir.display().to_string()],
+            None => Vec::new(),
+        };
+        let config_path = run_dir.config().display().to_string();
+        let common = |extra: &[String]| -> Vec<String> {
+            let mut v = vec![s("--run"), s(run_id), s("--config"), config_path.clone()];
+            v.extend_from_slice(extra);
+            v.extend_from_slice(&secure);
+            v
+        };
+        let learner_link = if a.secure.is_some() { s("--connect") } else { s("--listen") };
+        let mut learner_args =
+            common(&[s("--out"), out.clone(), learner_link, s(endpoint), s("--lease"), a.lease.to_string()]);
+        if a.sample_only {
+            learner_args.push(s("--sample-only"));
+        }
+        let learner = Proc::new("learner", [vec![s("learner")], learner_args].concat(), run_dir);
+        let disc = (cfg.algorithm.uses_gail() && !a.sample_only).then(|| {
+            let args = common(&[s("--out"), out.clone(), s("--connect"), s(endpoint)]);
+            Proc::new("discriminator", [vec![s("discriminator")], args].concat(), run_dir)
+        });
+        let actors = (0..cfg.actors)
+            .map(|i| {
+                let report = run_dir.actor_report(i).display().to_string();
+                let args = common(&[s("--connect"), s(endpoint), s("--report"), report]);
+                Proc::new(
+                    &format!("actor-{i}"),
+                    [vec![s("actor"), s("--id"), i.to_string()], args].concat(),
+                    run_dir,
+                )
+            })
+            .collect();
+        let router = a.secure.as_ref().map(|dir| {
+            let args =
+                vec![s("router"), s("--listen"), s(endpoint), s("--secure"), dir.display().to_string()];
+            Proc::new("router", args, run_dir)
+        });
+        Self { learner, disc, actors, router }
+    }
 }

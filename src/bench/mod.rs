@@ -2,6 +2,11 @@
 //! transport, the learners' updates, the distributed runtime. The micro-benchmarks (simulator
 //! steps, the policy forward pass, the codec) are divan benches: `cargo bench`.
 
+mod learner;
+mod protocol;
+mod runtime;
+mod secure;
+
 use clap::{Args, Subcommand};
 
 #[derive(Args, Debug)]
@@ -52,15 +57,9 @@ enum BenchWhat {
 
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
-        BenchWhat::Protocol { repeats } => crate::bench_protocol::run(repeats),
-        BenchWhat::Learner { repeats } => crate::bench_learner::run(repeats),
-        BenchWhat::Runtime { steps, out } => crate::bench_runtime::run(steps, &out),
-        BenchWhat::Secure { steps, repeats, out } => crate::bench_secure::run(steps, repeats, &out),
+        BenchWhat::Protocol { repeats } => protocol::run(repeats),
+        BenchWhat::Learner { repeats } => learner::run(repeats),
+        BenchWhat::Runtime { steps, out } => runtime::run(steps, &out),
+        BenchWhat::Secure { steps, repeats, out } => secure::run(steps, repeats, &out),
     }
-}
-
-/// The median of repeated measurements.
-pub fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }

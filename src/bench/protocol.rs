@@ -14,13 +14,7 @@ use mag_protocol::transport::{self, Publisher, Subscriber, TransportConfig};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::bench::median;
-
-pub fn percentile(v: &mut [f64], p: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * p).round() as usize]
-}
-
+use mag_protocol::stats::{median, percentile};
 /// A 2 x 128 tanh policy for the AUV task with random weights.
 pub fn policy_2x128(version: u64) -> PolicySnapshot {
     let mut rng = ChaCha8Rng::seed_from_u64(version);

@@ -1,11 +1,11 @@
 //! The AUV environment's contract: determinism, every reward and termination case, walls and
 //! obstacles, and the vector of environments.
 
-use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
-use mag_actor::config::{Obstacle, SceneConfig, Start};
-use mag_actor::env::{Env, EnvError, VecEnv};
-use mag_actor::scene::Scene;
 use mag_protocol::spaces::{AUV_OBS_DIM, OBS_AUV_POS, OBS_RAYS, SENSOR_RAYS};
+use mag_sim::auv_env::{AuvEnv, AuvModel, Mode};
+use mag_sim::config::{Obstacle, SceneConfig, Start};
+use mag_sim::env::{Env, EnvError, VecEnv};
+use mag_sim::scene::Scene;
 
 fn scene(name: &str) -> SceneConfig {
     Scene::load(name).unwrap().auv().unwrap().clone()
@@ -144,7 +144,7 @@ fn still_target(mut cfg: SceneConfig) -> SceneConfig {
 }
 
 /// Drives straight at full throttle until the episode ends; returns the last step.
-fn drive_until_done(e: &mut AuvEnv, limit: usize) -> mag_actor::env::Step<mag_actor::auv_env::AuvInfo> {
+fn drive_until_done(e: &mut AuvEnv, limit: usize) -> mag_sim::env::Step<mag_sim::auv_env::AuvInfo> {
     let mut obs = vec![0.0; AUV_OBS_DIM];
     for _ in 0..limit {
         let s = e.step(&[1.0, 0.0], &mut obs).unwrap();
@@ -167,7 +167,7 @@ fn reset_facing(e: &mut AuvEnv, goal: Option<(f64, f64)>) {
         let (dx, dy) = (g.0 - v.x, g.1 - v.y);
         let d = dx.hypot(dy);
         let aligned = (v.c * dx + v.s * dy) / d > 0.9995;
-        let q = mag_actor::geometry::closest_on_segment((t.x, t.y), (v.x, v.y), g);
+        let q = mag_sim::geometry::closest_on_segment((t.x, t.y), (v.x, v.y), g);
         let target_clear = goal.is_none() || (q.0 - t.x).hypot(q.1 - t.y) > 3.0;
         if aligned && target_clear && d < 12.0 {
             return;
@@ -264,7 +264,7 @@ fn obstacles_stop_the_hull_and_count_one_collision_per_contact() {
         let s = e.step(&[1.0, steer], &mut obs).unwrap();
         collisions += u32::from(s.info.collision);
         let v = e.vehicle();
-        let gap = mag_actor::geometry::closest_on_segment(
+        let gap = mag_sim::geometry::closest_on_segment(
             (0.0, 0.0),
             (v.x + 0.665 * v.c, v.y + 0.665 * v.s),
             (v.x - 0.665 * v.c, v.y - 0.665 * v.s),

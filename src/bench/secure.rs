@@ -11,8 +11,10 @@ use mag_protocol::keys::RunKeys;
 use mag_protocol::secure::{Principal, SecureDir};
 use mag_protocol::transport::{self, Mode, Secure, TransportConfig};
 
-use crate::bench::median;
-use crate::bench_protocol::{percentile, policy_latency};
+use mag_protocol::stats::median;
+use mag_protocol::stats::percentile;
+
+use super::protocol::policy_latency;
 
 pub fn run(steps: u64, repeats: usize, out: &Path) -> anyhow::Result<()> {
     anyhow::ensure!(repeats > 0, "--repeats must be at least 1");

@@ -4,11 +4,11 @@
 //! `cargo bench -p mag-actor --bench sim`.
 
 use divan::counter::ItemsCount;
-use mag_actor::auv_env::{AuvEnv, AuvModel, Mode};
-use mag_actor::env::VecEnv;
-use mag_actor::expert::Expert;
-use mag_actor::policy::Policy;
-use mag_actor::scene::Scene;
+use mag_sim::auv_env::{AuvEnv, AuvModel, Mode};
+use mag_sim::env::VecEnv;
+use mag_sim::expert::Expert;
+use mag_sim::policy::Policy;
+use mag_sim::scene::Scene;
 
 /// Environments stepped together.
 const ENVS: usize = 16;
@@ -17,7 +17,7 @@ fn main() {
     divan::main();
 }
 
-fn envs() -> (VecEnv<AuvEnv>, mag_actor::config::SceneConfig) {
+fn envs() -> (VecEnv<AuvEnv>, mag_sim::config::SceneConfig) {
     let scene = Scene::load("scene1").expect("scene 1 is built in");
     let cfg = scene.auv().expect("an AUV scene").clone();
     let model = AuvModel::new(&cfg);

@@ -1,5 +1,7 @@
 //! The environment interface that actors drive, and a vector of environments stepped in one call.
 
+use mag_protocol::message::{TERMINATED, TRUNCATED};
+
 /// Why an environment could not step.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EnvError {
@@ -25,6 +27,18 @@ pub struct Step<I> {
 impl<I> Step<I> {
     pub fn done(&self) -> bool {
         self.terminated || self.truncated
+    }
+
+    /// The step's end-of-episode flag as trajectories carry it: [`TERMINATED`], [`TRUNCATED`]
+    /// or 0.
+    pub fn flags(&self) -> u8 {
+        if self.terminated {
+            TERMINATED
+        } else if self.truncated {
+            TRUNCATED
+        } else {
+            0
+        }
     }
 }
 

@@ -6,7 +6,9 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::expert::ExpertConfig;
+mod expert;
+
+pub use self::expert::ExpertConfig;
 
 /// A complete AUV tracking scene.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

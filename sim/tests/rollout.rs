@@ -1,10 +1,10 @@
 //! Recording demonstrations: the recording's start distribution replaces the scene's.
 
-use mag_actor::auv_env::Mode;
-use mag_actor::config::Start;
-use mag_actor::expert::Expert;
-use mag_actor::rollout::{Recording, record};
-use mag_actor::scene::Scene;
+use mag_sim::auv_env::Mode;
+use mag_sim::config::Start;
+use mag_sim::expert::Expert;
+use mag_sim::rollout::{Recording, record};
+use mag_sim::scene::Scene;
 
 #[test]
 fn a_recordings_start_replaces_the_scenes_and_none_keeps_it() {

@@ -17,7 +17,7 @@ use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::bench::median;
+use mag_protocol::stats::median;
 
 /// Random AUV-sized experience: `steps` in episodes of 1000.
 fn segment(rng: &mut ChaCha8Rng, steps: usize) -> Segment {
