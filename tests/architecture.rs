@@ -101,7 +101,7 @@ fn cycle(graph: &BTreeMap<String, BTreeSet<String>>) -> Option<Vec<String>> {
 
 #[test]
 fn no_top_level_module_of_a_crate_imports_one_that_imports_it() {
-    for krate in ["protocol", "sim", "actor", "learner", "discriminator", "."] {
+    for krate in ["protocol", "sim", "actor", "learner", "discriminator", "python", "."] {
         let src = Path::new(ROOT).join(krate).join("src");
         let graph = module_graph(&src);
         assert!(graph.len() > 1 || krate == "actor", "{}: no modules found", src.display());
@@ -127,10 +127,16 @@ fn the_check_finds_a_circle_where_there_is_one() {
 }
 
 #[test]
-fn the_simulator_links_neither_zenoh_nor_tokio_nor_burn() {
+fn the_simulator_and_the_python_package_link_neither_zenoh_nor_tokio_nor_burn() {
+    for package in ["mag-sim", "mag-python"] {
+        assert_links_none_of_the_runtime(package);
+    }
+}
+
+fn assert_links_none_of_the_runtime(package: &str) {
     let o = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()))
         .current_dir(ROOT)
-        .args(["tree", "--offline", "--prefix", "none", "-f", "{p}", "-e", "normal,build", "-p", "mag-sim"])
+        .args(["tree", "--offline", "--prefix", "none", "-f", "{p}", "-e", "normal,build", "-p", package])
         .output()
         .expect("cargo runs");
     assert!(o.status.success(), "cargo tree: {}", String::from_utf8_lossy(&o.stderr));
@@ -144,7 +150,7 @@ fn the_simulator_links_neither_zenoh_nor_tokio_nor_burn() {
                 .any(|n| l.starts_with(&format!("{n} ")) || l.starts_with(&format!("{n}-")))
         })
         .collect();
-    assert!(linked.is_empty(), "mag-sim links {linked:?}");
+    assert!(linked.is_empty(), "{package} links {linked:?}");
 }
 
 /// The layers of the `mag` library, as its crate documentation lists them, bottom first.

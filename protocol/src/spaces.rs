@@ -37,6 +37,37 @@ pub const AUV_OBS_DIM: usize = OBS_ACTUATORS + 2;
 /// Throttle -1 is zero thrust and +1 full thrust; steering +1 is full rudder to port.
 pub const AUV_ACT_DIM: usize = 2;
 
+/// Name, lower and upper bound of every observation component, in layout order (infinite where
+/// the physics sets no bound), for the observation space of a Gymnasium binding.
+pub const AUV_OBS_LAYOUT: [(&str, f32, f32); AUV_OBS_DIM] = [
+    ("auv_x", f32::NEG_INFINITY, f32::INFINITY),
+    ("auv_y", f32::NEG_INFINITY, f32::INFINITY),
+    ("target_x", f32::NEG_INFINITY, f32::INFINITY),
+    ("target_y", f32::NEG_INFINITY, f32::INFINITY),
+    ("cos_heading", -1.0, 1.0),
+    ("sin_heading", -1.0, 1.0),
+    ("surge", f32::NEG_INFINITY, f32::INFINITY),
+    ("sway", f32::NEG_INFINITY, f32::INFINITY),
+    ("yaw_rate", f32::NEG_INFINITY, f32::INFINITY),
+    ("target_forward", f32::NEG_INFINITY, f32::INFINITY),
+    ("target_port", f32::NEG_INFINITY, f32::INFINITY),
+    ("target_vel_forward", f32::NEG_INFINITY, f32::INFINITY),
+    ("target_vel_port", f32::NEG_INFINITY, f32::INFINITY),
+    ("ray_0", 0.0, 1.0),
+    ("ray_1", 0.0, 1.0),
+    ("ray_2", 0.0, 1.0),
+    ("ray_3", 0.0, 1.0),
+    ("ray_4", 0.0, 1.0),
+    ("ray_5", 0.0, 1.0),
+    ("ray_6", 0.0, 1.0),
+    ("target_in_cone", 0.0, 1.0),
+    ("thrust", 0.0, 1.0),
+    ("rudder", -1.0, 1.0),
+];
+
+/// Name of every action component, in layout order; each is in [-1, 1].
+pub const AUV_ACT_NAMES: [&str; AUV_ACT_DIM] = ["throttle", "steering"];
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -1,7 +1,7 @@
 //! Micro-benchmarks of the simulator: environment steps of scene 1 on one thread (dynamics,
 //! target, current, sensor, reward and observation, with environments reset as their episodes
 //! end), alone and with the expert acting. Divan reports the median of its samples:
-//! `cargo bench -p mag-actor --bench sim`.
+//! `cargo bench -p mag-sim --bench sim`.
 
 use divan::counter::ItemsCount;
 use mag_sim::auv_env::{AuvEnv, AuvModel, Mode};

@@ -74,6 +74,15 @@ impl Pendulum {
         Self { cfg, theta: 0.0, theta_dot: 0.0, steps: 0 }
     }
 
+    /// Puts the pendulum at angle `theta` (rad, 0 upright) turning at `theta_dot` (rad/s), as a
+    /// reset would, and writes its observation: to start where another implementation starts.
+    pub fn set_state(&mut self, theta: f64, theta_dot: f64, obs: &mut [f32]) {
+        self.theta = theta;
+        self.theta_dot = theta_dot;
+        self.steps = 0;
+        self.observe(obs);
+    }
+
     fn observe(&self, obs: &mut [f32]) {
         obs[0] = self.theta.cos() as f32;
         obs[1] = self.theta.sin() as f32;
