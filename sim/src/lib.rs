@@ -16,6 +16,7 @@ pub mod eval;
 pub mod expert;
 pub mod geometry;
 pub mod pendulum;
+pub mod point_goal;
 pub mod policy;
 pub mod rollout;
 pub mod scene;
