@@ -39,7 +39,7 @@ use self::accounting::{Accounting, BooksReport, Counts, Verdict};
 use self::leases::Leases;
 use self::members::{Live, Refusals, live_actors, live_members};
 pub use self::remote::RemoteRewarder;
-use self::training::{TrainCtx, train_loop};
+use self::training::{TrainCtx, TrainerThread};
 use crate::trainer::{MetricsFileError, Trainer, TrainerConfig, TrainerError};
 
 /// Everything the learner service is started with.
@@ -166,8 +166,6 @@ struct Ingest {
     foreign_warned: HashSet<(String, String)>,
 }
 
-type TrainerThread = tokio::task::JoinHandle<Result<Counts, ServiceError>>;
-
 impl Ingest {
     /// Joins the run, resumes the trainer from the run folder's checkpoints, starts the servers
     /// and the trainer's thread.
@@ -207,7 +205,6 @@ impl Ingest {
         let live = members::watch_members(&session, &keys).await?;
 
         let (chunk_tx, chunk_rx) = mpsc::channel::<TrajectoryChunk>(32);
-        let (done_tx, trainer_done) = watch::channel(None::<bool>);
         let ctx = TrainCtx {
             trainer,
             session: session.clone(),
@@ -228,11 +225,7 @@ impl Ingest {
             live: live.clone(),
             sample_only: s.sample_only,
         };
-        let trainer_thread = tokio::task::spawn_blocking(move || {
-            let result = train_loop(ctx);
-            let _ = done_tx.send(Some(result.is_ok()));
-            result
-        });
+        let (trainer_thread, trainer_done) = training::spawn(ctx);
         let ingest = Self {
             traj: Subscriber::declare(&session, keys.trajectories(), 256, DEFAULT_LIMIT).await?,
             ledgers: Subscriber::declare(&session, keys.ledgers(), 256, 1 << 20).await?,

@@ -76,8 +76,23 @@ fn save_checkpoint(ctx: &mut TrainCtx, metrics: &JsonPublisher) -> Result<(), Se
     Err(e.into())
 }
 
+/// The trainer's thread: what it returns is what it received but did not train on.
+pub(super) type TrainerThread = tokio::task::JoinHandle<Result<Counts, ServiceError>>;
+
+/// Starts the trainer's thread; the receiver is set when it ends: whether it ended well (its
+/// steps, or a stop) or with an error.
+pub(super) fn spawn(ctx: TrainCtx) -> (TrainerThread, watch::Receiver<Option<bool>>) {
+    let (done_tx, done) = watch::channel(None::<bool>);
+    let thread = tokio::task::spawn_blocking(move || {
+        let result = train_loop(ctx);
+        let _ = done_tx.send(Some(result.is_ok()));
+        result
+    });
+    (thread, done)
+}
+
 /// Trains until the step count or a stop; returns what it received but did not train on.
-pub(super) fn train_loop(mut ctx: TrainCtx) -> Result<Counts, ServiceError> {
+fn train_loop(mut ctx: TrainCtx) -> Result<Counts, ServiceError> {
     let (handle, keys) = (ctx.handle.clone(), ctx.keys.clone());
     let publisher = handle.block_on(Publisher::<PolicyUpdate>::declare(&ctx.session, keys.policy()))?;
     let metrics = handle.block_on(JsonPublisher::declare(&ctx.session, keys.metrics(Role::Learner, 1)))?;
