@@ -48,21 +48,27 @@ impl Mode {
 }
 
 /// Session settings; the defaults keep a process on loopback with no multicast.
+///
+/// Precedence, highest first: the fields below that are set (`Some`, or a non-empty list), the
+/// security settings of `secure` (which nothing overrides), the settings of `config_file`, and
+/// last mag's defaults (peer, no multicast scouting, a free port on loopback).
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TransportConfig {
-    /// Default peer.
-    pub mode: Mode,
-    /// Endpoints to listen on, such as `tcp/127.0.0.1:7447`. Default none: a peer then listens
-    /// on a free port, on loopback if every endpoint in `connect` is on loopback (a run on one
-    /// machine) and on every IPv4 interface otherwise (why: `default_peer_listen`).
+    /// Default none: the config file's `mode`, else peer.
+    pub mode: Option<Mode>,
+    /// Endpoints to listen on, such as `tcp/127.0.0.1:7447`. Default none: the config file's
+    /// `listen/endpoints`; without a file a peer listens on a free port, on loopback if every
+    /// endpoint in `connect` is on loopback (a run on one machine) and on every IPv4 interface
+    /// otherwise (why: `default_peer_listen`).
     pub listen: Vec<String>,
-    /// Endpoints to connect to. Default none.
+    /// Endpoints to connect to. Default none: the config file's `connect/endpoints`.
     pub connect: Vec<String>,
-    /// Multicast scouting (off by default: docker networks do not pass multicast, and explicit
-    /// endpoints make runs reproducible).
-    pub multicast_scouting: bool,
-    /// A Zenoh JSON5 config file applied first; the fields above then override it.
+    /// Multicast scouting. Default none: the config file's `scouting/multicast/enabled`, else
+    /// off (docker networks do not pass multicast, and explicit endpoints make runs reproducible).
+    pub multicast_scouting: Option<bool>,
+    /// A Zenoh JSON5 config file (`--zenoh-config`, else the `ZENOH_CONFIG` variable) that
+    /// stands wherever the fields above are unset.
     pub config_file: Option<PathBuf>,
     /// A secure run's folder and who this process is in it: TLS with client certificates, a
     /// password, and on the router the access rules (see [`crate::secure`]). Default none: plain
@@ -80,10 +86,10 @@ pub struct Secure {
 impl Default for TransportConfig {
     fn default() -> Self {
         Self {
-            mode: Mode::Peer,
+            mode: None,
             listen: Vec::new(),
             connect: Vec::new(),
-            multicast_scouting: false,
+            multicast_scouting: None,
             config_file: None,
             secure: None,
         }
@@ -123,17 +129,24 @@ pub fn zenoh_config(cfg: &TransportConfig) -> Result<zenoh::Config, TransportErr
             .map_err(|e| TransportError::Config(format!("{}: {e}", path.display())))?,
         None => zenoh::Config::default(),
     };
+    let mode = cfg.effective_mode(&c)?;
     if let Some(sec) = &cfg.secure {
-        check_secure(cfg, sec)?;
+        check_secure(cfg, mode, &c, sec)?;
         for (key, value) in sec.dir.settings(sec.principal)? {
             c.insert_json5(key, &value.to_string()).map_err(err)?;
         }
     }
     let json = |v: &[String]| serde_json_list(v);
-    c.insert_json5("mode", &format!("\"{}\"", cfg.mode.as_str())).map_err(err)?;
-    c.insert_json5("scouting/multicast/enabled", if cfg.multicast_scouting { "true" } else { "false" })
-        .map_err(err)?;
-    let listen = if cfg.listen.is_empty() && cfg.mode == Mode::Peer && cfg.config_file.is_none() {
+    c.insert_json5("mode", &format!("\"{}\"", mode.as_str())).map_err(err)?;
+    let multicast = match (cfg.multicast_scouting, &cfg.config_file) {
+        (Some(on), _) => Some(on),
+        (None, Some(_)) => None,
+        (None, None) => Some(false),
+    };
+    if let Some(on) = multicast {
+        c.insert_json5("scouting/multicast/enabled", if on { "true" } else { "false" }).map_err(err)?;
+    }
+    let listen = if cfg.listen.is_empty() && mode == Mode::Peer && cfg.config_file.is_none() {
         vec![default_peer_listen(&cfg.connect).to_owned()]
     } else {
         cfg.listen.clone()
@@ -144,7 +157,7 @@ pub fn zenoh_config(cfg: &TransportConfig) -> Result<zenoh::Config, TransportErr
     if !cfg.connect.is_empty() {
         c.insert_json5("connect/endpoints", &json(&cfg.connect)).map_err(err)?;
     }
-    if cfg.mode == Mode::Client {
+    if mode == Mode::Client && cfg.config_file.is_none() {
         // A client whose router is not up yet keeps trying instead of exiting (compose starts
         // services in any order).
         c.insert_json5("connect/timeout_ms", "-1").map_err(err)?;
@@ -152,31 +165,76 @@ pub fn zenoh_config(cfg: &TransportConfig) -> Result<zenoh::Config, TransportErr
     Ok(c)
 }
 
+impl TransportConfig {
+    /// The mode the session opens in: the field's, else the config file's, else peer.
+    fn effective_mode(&self, file: &zenoh::Config) -> Result<Mode, TransportError> {
+        if let Some(m) = self.mode {
+            return Ok(m);
+        }
+        let Some(path) = &self.config_file else { return Ok(Mode::Peer) };
+        let raw = file.get_json("mode").unwrap_or_default();
+        match raw.trim().trim_matches('"') {
+            "" | "null" | "peer" => Ok(Mode::Peer),
+            "client" => Ok(Mode::Client),
+            "router" => Ok(Mode::Router),
+            other => Err(TransportError::Config(format!("{}: mode '{other}' is not peer, client or router", path.display()))),
+        }
+    }
+}
+
 /// A secure process is the router or one of its clients, and every endpoint is QUIC (TLS 1.3): a peer
 /// would link to other peers directly, where the router's access rules do not reach.
-fn check_secure(cfg: &TransportConfig, sec: &Secure) -> Result<(), TransportError> {
+fn check_secure(
+    cfg: &TransportConfig,
+    mode: Mode,
+    file: &zenoh::Config,
+    sec: &Secure,
+) -> Result<(), TransportError> {
     let router = sec.principal == Principal::Router;
-    let mode_fits = if router { cfg.mode == Mode::Router } else { cfg.mode == Mode::Client };
+    let mode_fits = if router { mode == Mode::Router } else { mode == Mode::Client };
     if !mode_fits {
         let want = if router { "router" } else { "client" };
         return Err(TransportError::NotSecure(format!(
             "the {} runs in {want} mode, not {} (a secure run goes through its router)",
             sec.principal,
-            cfg.mode.as_str()
+            mode.as_str()
         )));
     }
     let prefix = format!("{}/", crate::secure::PROTOCOL);
-    if let Some(e) = cfg.listen.iter().chain(&cfg.connect).find(|e| !e.starts_with(&prefix)) {
+    let or_file = |flags: &[String], key: &str| {
+        if flags.is_empty() && cfg.config_file.is_some() {
+            endpoints_in(file, key, mode)
+        } else {
+            flags.to_vec()
+        }
+    };
+    let listen = or_file(&cfg.listen, "listen/endpoints");
+    let connect = or_file(&cfg.connect, "connect/endpoints");
+    if let Some(e) = listen.iter().chain(&connect).find(|e| !e.starts_with(&prefix)) {
         return Err(TransportError::NotSecure(format!(
             "endpoint '{e}' is not secure: use {prefix}HOST:PORT"
         )));
     }
-    if !router && cfg.connect.is_empty() {
+    if !router && connect.is_empty() {
         return Err(TransportError::NotSecure(format!(
             "no router to connect to: give --connect {prefix}HOST:PORT"
         )));
     }
     Ok(())
+}
+
+/// The endpoints a Zenoh config lists under `key` for `mode` (a list, or a list per mode).
+fn endpoints_in(c: &zenoh::Config, key: &str, mode: Mode) -> Vec<String> {
+    let Some(v) = c.get_json(key).ok().and_then(|j| serde_json::from_str::<serde_json::Value>(&j).ok())
+    else {
+        return Vec::new();
+    };
+    let list = match &v {
+        serde_json::Value::Object(per_mode) => per_mode.get(mode.as_str()).cloned().unwrap_or_default(),
+        _ => v,
+    };
+    let strings = list.as_array().map(|a| a.iter().filter_map(|e| e.as_str().map(str::to_owned)).collect());
+    strings.unwrap_or_default()
 }
 
 /// Whether a plain (not `--secure`) session has an endpoint off this machine: what it sends can

@@ -190,7 +190,7 @@ fn a_secure_process_must_be_a_quic_client_of_its_router_and_a_plain_one_off_this
     std::fs::write(dir.join("actor.password"), "p4ss\n").unwrap();
     let secure = Some(Secure { dir: SecureDir::new(&dir), principal: Principal::Actor });
     let actor = |mode, connect: &str| TransportConfig {
-        mode,
+        mode: Some(mode),
         connect: vec![connect.into()],
         secure: secure.clone(),
         ..Default::default()
@@ -205,17 +205,113 @@ fn a_secure_process_must_be_a_quic_client_of_its_router_and_a_plain_one_off_this
     alone.connect.clear();
     assert!(err(alone).contains("no router to connect to"));
     let router = TransportConfig {
-        mode: Mode::Router,
+        mode: Some(Mode::Router),
         listen: vec!["quic/0.0.0.0:7447".into()],
         secure: secure.clone().map(|s| Secure { principal: Principal::Router, ..s }),
         ..Default::default()
     };
     assert!(err(router.clone()).contains("router.pem is missing"));
-    assert!(err(TransportConfig { mode: Mode::Peer, ..router }).contains("router mode, not peer"));
+    assert!(err(TransportConfig { mode: Some(Mode::Peer), ..router }).contains("router mode, not peer"));
     let _ = std::fs::remove_dir_all(&dir);
 
     let plain = |e: &str| TransportConfig { connect: vec![e.into()], ..Default::default() };
     assert_eq!(transport::plain_off_machine(&plain("tcp/127.0.0.1:7447")), None);
     assert_eq!(transport::plain_off_machine(&plain("tcp/10.0.0.1:7447")), Some("tcp/10.0.0.1:7447"));
     assert_eq!(transport::plain_off_machine(&actor(Mode::Client, "quic/10.0.0.1:7447")), None);
+}
+
+#[test]
+fn a_zenoh_config_files_settings_stand_unless_a_field_says_otherwise() {
+    use mag_protocol::transport::Mode;
+    let dir = std::env::temp_dir().join(format!("mag-zenoh-file-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("client.json5");
+    std::fs::write(
+        &file,
+        r#"{ mode: "client", connect: { endpoints: ["tcp/127.0.0.1:7999"] }, scouting: { multicast: { enabled: true } } }"#,
+    )
+    .unwrap();
+    let from = |c: TransportConfig, key: &str| transport::zenoh_config(&c).unwrap().get_json(key).unwrap();
+    let only_file = TransportConfig { config_file: Some(file.clone()), ..Default::default() };
+    assert_eq!(from(only_file.clone(), "mode"), r#""client""#);
+    assert_eq!(from(only_file.clone(), "scouting/multicast/enabled"), "true");
+    assert!(from(only_file.clone(), "connect/endpoints").contains("tcp/127.0.0.1:7999"));
+    let flags = TransportConfig {
+        mode: Some(Mode::Peer),
+        multicast_scouting: Some(false),
+        connect: vec!["tcp/127.0.0.1:7000".into()],
+        ..only_file
+    };
+    assert_eq!(from(flags.clone(), "mode"), r#""peer""#);
+    assert_eq!(from(flags.clone(), "scouting/multicast/enabled"), "false");
+    let connect = from(flags, "connect/endpoints");
+    assert!(connect.contains("7000") && !connect.contains("7999"), "{connect}");
+    let no_file = TransportConfig::default();
+    assert_eq!(from(no_file.clone(), "mode"), r#""peer""#);
+    assert_eq!(from(no_file, "scouting/multicast/enabled"), "false");
+    std::fs::write(&file, r#"{ mode: "sideways" }"#).unwrap();
+    let bad = TransportConfig { config_file: Some(file.clone()), ..Default::default() };
+    let err = transport::zenoh_config(&bad).unwrap_err().to_string();
+    assert!(err.contains("client.json5"), "{err}");
+}
+
+/// What the router sees of a session opened from a file: a client is no peer of it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_config_file_with_mode_client_yields_a_client_session() {
+    use mag_protocol::transport::Mode;
+    let port = free_port();
+    let router = transport::open(&TransportConfig {
+        mode: Some(Mode::Router),
+        listen: vec![format!("tcp/127.0.0.1:{port}")],
+        ..Default::default()
+    })
+    .await
+    .unwrap();
+    let dir = std::env::temp_dir().join(format!("mag-zenoh-mode-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let keys = RunKeys::new("modes").unwrap();
+    let sub: Subscriber<TrajectoryChunk> =
+        Subscriber::declare(&router, keys.trajectories(), 64, DEFAULT_LIMIT).await.unwrap();
+    for (mode, is_peer) in [("client", false), ("peer", true)] {
+        let file = dir.join(format!("{mode}.json5"));
+        let text = format!(r#"{{ mode: "{mode}", connect: {{ endpoints: ["tcp/127.0.0.1:{port}"] }} }}"#);
+        std::fs::write(&file, text).unwrap();
+        let s = transport::open(&TransportConfig { config_file: Some(file), ..Default::default() }).await.unwrap();
+        let publ: Publisher<TrajectoryChunk> = Publisher::declare(&s, keys.trajectory(1)).await.unwrap();
+        assert!(publ.wait_for_subscribers(Duration::from_secs(10)).await.unwrap(), "{mode}: not connected");
+        publ.put(&chunk(1)).await.unwrap();
+        eventually("the chunk", sub.recv()).await.unwrap().message.unwrap();
+        let zid = s.info().zid().await;
+        let peers: Vec<_> = router.info().peers_zid().await.collect();
+        assert_eq!(peers.contains(&zid), is_peer, "{mode}: the router's peers are {peers:?}");
+        drop(publ);
+        transport::close(s, Duration::from_secs(5)).await.unwrap();
+    }
+    transport::close(router, Duration::from_secs(5)).await.unwrap();
+}
+
+#[test]
+fn a_secure_process_refuses_plain_endpoints_from_its_zenoh_config_file() {
+    use mag_protocol::secure::{Principal, SecureDir};
+    use mag_protocol::transport::{Mode, Secure};
+    let dir = std::env::temp_dir().join(format!("mag-secure-file-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for f in ["ca.pem", "actor.pem", "actor.key"] {
+        std::fs::write(dir.join(f), "not read until a link opens").unwrap();
+    }
+    std::fs::write(dir.join("actor.password"), "p4ss\n").unwrap();
+    let file = dir.join("z.json5");
+    let secure = Some(Secure { dir: SecureDir::new(&dir), principal: Principal::Actor });
+    let with = |connect: &str| {
+        std::fs::write(&file, format!(r#"{{ connect: {{ endpoints: ["{connect}"] }} }}"#)).unwrap();
+        let c = TransportConfig {
+            mode: Some(Mode::Client),
+            config_file: Some(file.clone()),
+            secure: secure.clone(),
+            ..Default::default()
+        };
+        transport::zenoh_config(&c).map(|_| ()).map_err(|e| e.to_string())
+    };
+    assert!(with("tcp/10.0.0.1:7447").unwrap_err().contains("'tcp/10.0.0.1:7447' is not secure"));
+    with("quic/10.0.0.1:7447").unwrap();
 }

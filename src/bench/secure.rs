@@ -61,14 +61,14 @@ async fn latency(certs: Option<&SecureDir>) -> anyhow::Result<Vec<f64>> {
     let endpoint = format!("{scheme}/127.0.0.1:{port}");
     let as_ = |p: Principal| certs.map(|d| Secure { dir: d.clone(), principal: p });
     let router = transport::open(&TransportConfig {
-        mode: Mode::Router,
+        mode: Some(Mode::Router),
         listen: vec![endpoint.clone()],
         secure: as_(Principal::Router),
         ..TransportConfig::default()
     })
     .await?;
     let client = |p: Principal| TransportConfig {
-        mode: Mode::Client,
+        mode: Some(Mode::Client),
         connect: vec![endpoint.clone()],
         secure: as_(p),
         ..TransportConfig::default()

@@ -21,11 +21,13 @@ pub struct NetArgs {
     /// Endpoint to listen on, e.g. `tcp/0.0.0.0:7447` (repeatable).
     #[arg(long)]
     pub listen: Vec<String>,
-    /// `peer` (default) or `client` (through a router only; the default with `--secure`).
+    /// `peer` or `client` (through a router only). Default: the Zenoh config file's mode, else
+    /// peer; client with `--secure`.
     #[arg(long)]
     pub mode: Option<String>,
-    /// A Zenoh JSON5 config file, applied before the flags above.
-    #[arg(long)]
+    /// A Zenoh JSON5 config file. Its settings stand where no flag above is given (the flags
+    /// win); `--secure`'s TLS and password settings win over both.
+    #[arg(long, env = "ZENOH_CONFIG")]
     pub zenoh_config: Option<PathBuf>,
     /// A secure run's folder made by `mag certs`: the process joins as a client of the run's
     /// router over QUIC, TLS 1.3 (`--connect quic/HOST:PORT`) with its role's certificate and password.
@@ -37,8 +39,9 @@ impl NetArgs {
     /// The session settings of a process of role `principal`.
     pub fn transport(&self, principal: Principal) -> anyhow::Result<TransportConfig> {
         let mode = match (self.mode.as_deref(), &self.secure) {
-            (None, Some(_)) | (Some("client"), _) => Mode::Client,
-            (None, None) | (Some("peer"), _) => Mode::Peer,
+            (None, Some(_)) | (Some("client"), _) => Some(Mode::Client),
+            (None, None) => None,
+            (Some("peer"), _) => Some(Mode::Peer),
             (Some(other), _) => {
                 anyhow::bail!("--mode '{other}': use peer or client (`mag router` runs a router)")
             }
@@ -47,7 +50,7 @@ impl NetArgs {
             mode,
             listen: self.listen.clone(),
             connect: self.connect.clone(),
-            multicast_scouting: false,
+            multicast_scouting: None,
             config_file: self.zenoh_config.clone(),
             secure: self.secure.as_ref().map(|d| Secure { dir: SecureDir::new(d), principal }),
         })

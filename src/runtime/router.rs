@@ -35,10 +35,10 @@ pub async fn run(a: RouterArgs) -> anyhow::Result<()> {
         vec!["tcp/0.0.0.0:7447".to_owned()]
     };
     let cfg = TransportConfig {
-        mode: Mode::Router,
+        mode: Some(Mode::Router),
         listen: listen.clone(),
         connect: a.connect,
-        multicast_scouting: false,
+        multicast_scouting: None,
         config_file: a.zenoh_config,
         secure: a.secure.map(|d| Secure { dir: SecureDir::new(d), principal: Principal::Router }),
     };

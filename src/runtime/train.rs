@@ -287,7 +287,7 @@ impl Supervisor {
     /// Joins the run as a monitor of the learner's training metrics.
     async fn monitor(&self) -> anyhow::Result<(transport::Session, JsonSubscriber)> {
         let tc = TransportConfig {
-            mode: if self.secure.is_some() { Mode::Client } else { Mode::Peer },
+            mode: Some(if self.secure.is_some() { Mode::Client } else { Mode::Peer }),
             connect: vec![self.endpoint.clone()],
             secure: self
                 .secure
