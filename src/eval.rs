@@ -13,12 +13,16 @@ use crate::trace::{TRACE_COLUMNS, trace_fields};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Built-in scene name or path to a scene TOML file.
-    #[arg(long, default_value = "scene1")]
-    scene: String,
-    /// Policy to evaluate.
-    #[arg(long, default_value = "expert")]
-    policy: String,
+    /// Built-in scene name or path to a scene TOML file. Default: the `--run`'s, else `scene1`.
+    #[arg(long)]
+    scene: Option<String>,
+    /// Policy to evaluate: `expert` or a policy file. Default: the `--run`'s, else `expert`.
+    #[arg(long)]
+    policy: Option<String>,
+    /// A run folder (`mag learn`, `mag train`): its trained policy (`policy.magpol`) in the
+    /// scene of its `config.toml`.
+    #[arg(long, value_name = "DIR")]
+    run: Option<PathBuf>,
     /// Number of tracking episodes.
     #[arg(long, default_value_t = 20)]
     episodes: u32,
@@ -49,16 +53,41 @@ pub struct EvalArgs {
     shadow: String,
 }
 
+/// The scene and policy of a test: the flags', else the run folder's, else scene 1 and the expert.
+fn what_to_test(a: &EvalArgs) -> anyhow::Result<(String, String)> {
+    let Some(run) = &a.run else {
+        return Ok((
+            a.scene.clone().unwrap_or_else(|| "scene1".into()),
+            a.policy.clone().unwrap_or_else(|| "expert".into()),
+        ));
+    };
+    let dir = mag_protocol::run_dir::RunDir::new(run);
+    let cfg = crate::run_config::RunConfig::load(&dir.config())
+        .with_context(|| format!("--run {}", run.display()))?;
+    let policy = dir.policy();
+    anyhow::ensure!(
+        a.policy.is_some() || policy.exists(),
+        "--run {}: no trained policy yet ({} is missing)",
+        run.display(),
+        policy.display()
+    );
+    Ok((
+        a.scene.clone().unwrap_or(cfg.scene),
+        a.policy.clone().unwrap_or_else(|| policy.display().to_string()),
+    ))
+}
+
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.episodes > 0, "--episodes must be at least 1");
     anyhow::ensure!(a.steps > 0, "--steps must be at least 1");
-    let scene = Scene::load(&a.scene)?;
+    let (scene_name, policy_name) = what_to_test(&a)?;
+    let scene = Scene::load(&scene_name)?;
     let mut cfg = scene.auv()?.clone();
     if let Some(start) = a.start {
         cfg.episode.test_start = start;
     }
     let cfg = &cfg;
-    let mut policy = crate::policy::resolve(&a.policy, cfg)?;
+    let mut policy = crate::policy::resolve(&policy_name, cfg)?;
     // Shadowed only for the step trace: the expert plans at every step, which would slow a
     // plain evaluation for nothing.
     let mut shadow = match &a.trace {

@@ -43,6 +43,11 @@ pub struct LearnArgs {
     /// Overrides the config's number of environments.
     #[arg(long)]
     envs: Option<u32>,
+    /// Sets a config value before it is checked: a dotted path and a TOML value, e.g.
+    /// `ppo.learning_rate=1e-4` or `ppo.policy.hidden=[64,64]` (repeatable; recorded in the run
+    /// folder's `config.toml`). The named flags above win over it.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<crate::setting::Setting>,
     /// Run folder.
     #[arg(long, default_value = "runs/learn")]
     out: PathBuf,
@@ -56,6 +61,7 @@ pub struct LearnArgs {
 
 pub fn run(a: LearnArgs) -> anyhow::Result<()> {
     let o = Overrides {
+        sets: a.sets,
         algorithm: a.algorithm,
         scene: a.scene,
         steps: a.steps,

@@ -13,6 +13,7 @@
 
 pub mod bench;
 pub mod certs;
+pub mod config_doc;
 pub mod demo;
 pub mod eval;
 pub mod experiment;
@@ -25,6 +26,7 @@ pub mod progress;
 pub mod run_config;
 pub mod run_end;
 pub mod runtime;
+pub mod setting;
 pub mod summary;
 pub mod sync_run;
 pub mod table;

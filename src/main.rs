@@ -3,7 +3,7 @@
 //! message and a non-zero exit.
 
 use clap::{Parser, Subcommand};
-use mag::{bench, certs, demo, eval, experiment, inspect, learn, progress, runtime};
+use mag::{bench, certs, config_doc, demo, eval, experiment, inspect, learn, progress, runtime};
 
 /// Multi-agent GAIL for AUV target tracking.
 #[derive(Parser, Debug)]
@@ -41,11 +41,20 @@ enum Command {
     Monitor(runtime::monitor::MonitorArgs),
     /// Measure throughput.
     Bench(bench::BenchArgs),
+    /// Run configs: `mag config show --config C [--set KEY=VALUE ...]`.
+    #[command(subcommand)]
+    Config(ConfigCommand),
     /// Print a scene's resolved config, every field explicit.
     Scene {
         /// Built-in scene name or path to a scene TOML file.
         scene: String,
     },
+}
+
+#[derive(Subcommand, Debug)]
+enum ConfigCommand {
+    /// Print a run config resolved: every default filled in, each field with its documentation.
+    Show(config_doc::ShowArgs),
 }
 
 /// Runs an async subcommand on a multi-thread runtime (Zenoh needs one).
@@ -81,6 +90,7 @@ fn main() -> std::process::ExitCode {
         Command::Certs(a) => certs::run(a),
         Command::Monitor(a) => block_on(runtime::monitor::run(a)),
         Command::Bench(a) => bench::run(a),
+        Command::Config(ConfigCommand::Show(a)) => config_doc::show(a),
         Command::Scene { scene } => {
             mag_sim::scene::Scene::load(&scene).map(|s| print!("{}", s.to_toml())).map_err(Into::into)
         }

@@ -10,6 +10,8 @@ use mag_learner::ppo::Signal;
 use mag_learner::trainer::{Method, TrainerConfig};
 use serde::{Deserialize, Serialize};
 
+use crate::setting::Setting;
+
 /// The training algorithm.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
@@ -57,7 +59,7 @@ impl DemoMode {
 }
 
 /// One training run.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(documented::DocumentedFields, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RunConfig {
     /// `ppo`, `sac`, `gail` or `mag`. Required.
@@ -131,9 +133,11 @@ fn default_demo_mode() -> DemoMode {
     DemoMode::Tracking
 }
 
-/// Command-line values that replace the config's top-level ones.
+/// Command-line values that replace the config's: `--set`s first, in order, then the named
+/// top-level flags.
 #[derive(Debug, Clone, Default)]
 pub struct Overrides {
+    pub sets: Vec<Setting>,
     pub algorithm: Option<Algorithm>,
     pub scene: Option<String>,
     pub steps: Option<u64>,
@@ -160,8 +164,17 @@ impl RunConfig {
         Self::parse_with(text, origin, &Overrides::default())
     }
 
-    fn parse_with(text: &str, origin: &str, o: &Overrides) -> anyhow::Result<Self> {
+    pub fn parse_with(text: &str, origin: &str, o: &Overrides) -> anyhow::Result<Self> {
         let mut cfg: RunConfig = toml::from_str(text).with_context(|| format!("config {origin}"))?;
+        if !o.sets.is_empty() {
+            // Set on the config with its defaults filled in: a `--set sac.actor.activation=relu`
+            // into a file without `[sac.actor]` keeps the actor's other values as they were.
+            let mut table = toml::Table::try_from(&cfg).expect("a run config serialises");
+            for s in &o.sets {
+                s.apply(&mut table).map_err(|e| anyhow::anyhow!("--set {e}"))?;
+                cfg = table.clone().try_into().map_err(|e| anyhow::anyhow!("--set {s}: {e}"))?;
+            }
+        }
         cfg.algorithm = o.algorithm.unwrap_or(cfg.algorithm);
         cfg.scene = o.scene.clone().unwrap_or(cfg.scene);
         cfg.steps = o.steps.unwrap_or(cfg.steps);
@@ -262,5 +275,74 @@ mod tests {
         assert!(format!("{e:#}").contains("sideways"), "{e:#}");
         let near = RunConfig::parse("algorithm = \"mag\"\ndemo_start = \"near\"\n", "t.toml").unwrap();
         assert_eq!(near.demo_start, Some(mag_sim::config::Start::Near));
+    }
+
+    fn with_sets(text: &str, sets: &[Setting]) -> anyhow::Result<RunConfig> {
+        RunConfig::parse_with(text, "t.toml", &Overrides { sets: sets.to_vec(), ..Overrides::default() })
+    }
+
+    /// Every leaf of every shipped config, set on the command line to its own value and to a
+    /// changed one, lands in the recorded `config.toml` (`to_toml`) at its path.
+    #[test]
+    fn every_set_path_of_the_shipped_configs_round_trips_into_the_recorded_config() {
+        let (mut changed, mut refused) = (0, 0);
+        for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs")).unwrap() {
+            let path = entry.unwrap().path();
+            let text = std::fs::read_to_string(&path).unwrap();
+            let cfg = RunConfig::parse(&text, "t.toml").unwrap();
+            let recorded = |c: &RunConfig, key: &str| {
+                let t: toml::Table = toml::from_str(&c.to_toml()).unwrap();
+                key.split('.').try_fold(toml::Value::Table(t), |v, k| v.get(k).cloned())
+            };
+            for (key, value) in crate::setting::leaves(&toml::Table::try_from(&cfg).unwrap()) {
+                let same: Setting = format!("{key}={value}").parse().unwrap();
+                let got =
+                    with_sets(&text, &[same]).unwrap_or_else(|e| panic!("{}: {key}: {e:#}", path.display()));
+                assert_eq!(got, cfg, "{}: {key}={value}", path.display());
+                let other = match &value {
+                    toml::Value::Integer(i) => toml::Value::Integer(i + 1),
+                    toml::Value::Float(f) => toml::Value::Float(f * 0.5),
+                    toml::Value::Boolean(b) => toml::Value::Boolean(!b),
+                    _ => continue,
+                };
+                match with_sets(
+                    &text,
+                    &[Setting { path: key.split('.').map(str::to_owned).collect(), value: other.clone() }],
+                ) {
+                    Ok(c) => {
+                        assert_eq!(recorded(&c, &key), Some(other), "{}: {key}", path.display());
+                        changed += 1;
+                    }
+                    // A changed value may break a rule between fields; it is then named.
+                    Err(e) => {
+                        assert!(format!("{e:#}").contains(key.rsplit('.').next().unwrap()), "{key}: {e:#}");
+                        refused += 1;
+                    }
+                }
+            }
+        }
+        assert!(changed > 10 * refused, "{changed} changed values taken, {refused} refused");
+    }
+
+    #[test]
+    fn a_set_with_a_typo_or_a_bad_value_is_refused_with_its_path() {
+        let text = "algorithm = \"ppo\"\n";
+        let set = |s: &str| with_sets(text, &[s.parse().unwrap()]).map_err(|e| format!("{e:#}"));
+        assert!(set("ppo.learning_rat=1").unwrap_err().contains("--set ppo.learning_rat=1"));
+        assert!(set("ppo.learning_rate=fast").unwrap_err().contains("ppo.learning_rate"));
+        assert!(set("ppo.gamma=2").unwrap_err().contains("ppo.gamma"));
+        assert!(set("stepz=3").unwrap_err().contains("stepz"));
+        assert!(set("steps.x=3").unwrap_err().contains("'steps' is a value"));
+        let c = set("ppo.policy.hidden=[64, 32]").unwrap();
+        assert_eq!(c.ppo.policy.hidden, [64, 32]);
+        let later = with_sets(text, &["seed=4".parse().unwrap(), "seed=5".parse().unwrap()]).unwrap();
+        assert_eq!(later.seed, 5, "the last --set of a path wins");
+        let flag = RunConfig::parse_with(
+            text,
+            "t.toml",
+            &Overrides { sets: vec!["seed=4".parse().unwrap()], seed: Some(9), ..Overrides::default() },
+        )
+        .unwrap();
+        assert_eq!(flag.seed, 9, "a named flag wins over --set");
     }
 }

@@ -155,8 +155,8 @@ fn assert_links_none_of_the_runtime(package: &str) {
 
 /// The layers of the `mag` library, as its crate documentation lists them, bottom first.
 const LAYERS: [&[&str]; 4] = [
-    &["run_config", "summary", "ledger", "trace"],
-    &["policy", "demo", "plot", "table", "progress"],
+    &["setting", "run_config", "summary", "ledger", "trace"],
+    &["config_doc", "policy", "demo", "plot", "table", "progress"],
     &["run_end", "sync_run", "learn", "runtime"],
     &["experiment", "eval", "inspect", "certs", "bench"],
 ];

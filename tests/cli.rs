@@ -331,3 +331,72 @@ fn the_run_build_and_the_test_build_resolve_the_same_features() {
         "resolved otherwise by the test build (list the features in workspace-hack/Cargo.toml):\n{differ:#?}\ntest build: {also:#?}"
     );
 }
+
+/// `--set` reaches the run folder's `config.toml`, `mag config show` prints what `--set` makes,
+/// and `mag eval --run` tests the run's policy in the run's scene.
+#[test]
+fn set_overrides_are_recorded_shown_and_a_run_folder_is_evaluated_in_its_scene() {
+    let dir = scratch("set");
+    let out = dir.join("run");
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs/ppo-scene1.toml");
+    let o = mag(&[
+        "learn",
+        "--config",
+        cfg,
+        "--steps",
+        "256",
+        "--set",
+        "ppo.buffer_size=128",
+        "--set",
+        "ppo.policy.hidden=[16, 8]",
+        "--set",
+        "scene=scene3",
+        "--eval-episodes",
+        "0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let recorded: toml::Table =
+        toml::from_str(&std::fs::read_to_string(out.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(recorded["scene"].as_str(), Some("scene3"));
+    assert_eq!(recorded["ppo"]["buffer_size"].as_integer(), Some(128));
+    assert_eq!(recorded["ppo"]["policy"]["hidden"].as_array().map(Vec::len), Some(2));
+    let shown = mag(&["config", "show", "--config", cfg, "--set", "ppo.buffer_size=128"]);
+    assert!(shown.status.success(), "{}", text(&shown));
+    let shown = String::from_utf8_lossy(&shown.stdout).into_owned();
+    assert!(
+        shown.contains("buffer_size = 128") && shown.contains("# Env steps collected per update"),
+        "{shown}"
+    );
+    let typo = mag(&[
+        "learn",
+        "--config",
+        cfg,
+        "--set",
+        "ppo.bufer_size=128",
+        "--out",
+        dir.join("typo").to_str().unwrap(),
+    ]);
+    assert!(!typo.status.success() && text(&typo).contains("ppo.bufer_size"), "{}", text(&typo));
+    assert!(!dir.join("typo").exists(), "a refused config starts no run");
+
+    let json = dir.join("eval.json");
+    let e = mag(&[
+        "eval",
+        "--run",
+        out.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--steps",
+        "50",
+        "--json",
+        json.to_str().unwrap(),
+    ]);
+    assert!(e.status.success(), "{}", text(&e));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["scene"], "scene3");
+    assert!(report["policy"].as_str().unwrap().ends_with("policy.magpol"), "{}", report["policy"]);
+    let none = mag(&["eval", "--run", dir.join("nothing").to_str().unwrap()]);
+    assert!(!none.status.success() && text(&none).contains("nothing"), "{}", text(&none));
+}

@@ -126,3 +126,66 @@ fn bad_suite_arguments_are_clear_errors() {
     assert!(!e.status.success() && text(&e).contains("AUV scenes"), "{}", text(&e));
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// `mag experiment --grid`: every combination of the listed values over the seeds, a row per
+/// run and per combination, finished runs not redone, and a changed grid refused.
+#[test]
+fn a_grid_trains_every_combination_and_seed_and_resumes() {
+    let out = scratch("grid");
+    std::fs::create_dir_all(&out).unwrap();
+    let grid = out.join("lr.toml");
+    let write = |lrs: &str| {
+        let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs/ppo-pendulum.toml");
+        let text = format!(
+            "config = \"{cfg}\"\nseeds = [1, 2]\neval_episodes = 1\n[values]\n\"ppo.learning_rate\" = {lrs}\n\"ppo.epochs\" = [1]\n"
+        );
+        std::fs::write(&grid, text).unwrap();
+    };
+    write("[1e-3, 3e-4]");
+    let args = [
+        "experiment",
+        "--grid",
+        grid.to_str().unwrap(),
+        "--set",
+        "steps=512",
+        "--set",
+        "ppo.buffer_size=256",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let first = mag(&args);
+    assert!(first.status.success(), "{}", text(&first));
+    assert!(text(&first).contains("4 runs, 4 to train"), "{}", text(&first));
+    let csv = std::fs::read_to_string(out.join("grid.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+    assert!(
+        csv.lines()
+            .next()
+            .unwrap()
+            .starts_with("combination,ppo.epochs,ppo.learning_rate,seed,training_return"),
+        "{csv}"
+    );
+    let md = std::fs::read_to_string(out.join("grid.md")).unwrap();
+    assert_eq!(
+        md.lines().filter(|l| l.starts_with("| 1 | 0.001") || l.starts_with("| 1 | 0.0003")).count(),
+        2,
+        "{md}"
+    );
+    let recorded = std::fs::read_to_string(out.join("runs/001-seed2/config.toml")).unwrap();
+    assert!(recorded.contains("learning_rate = 0.0003") && recorded.contains("steps = 512"), "{recorded}");
+    let again = mag(&args);
+    assert!(again.status.success() && text(&again).contains("4 runs, 0 to train"), "{}", text(&again));
+    write("[1e-2, 3e-4]");
+    let changed = mag(&args);
+    assert!(!changed.status.success() && text(&changed).contains("000-seed1"), "{}", text(&changed));
+    let bad = mag(&[
+        "experiment",
+        "--grid",
+        grid.to_str().unwrap(),
+        "--set",
+        "ppo.epoch=1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!bad.status.success() && text(&bad).contains("ppo.epoch"), "{}", text(&bad));
+}

@@ -17,7 +17,7 @@ pub enum TerminationRemedy {
     None,
 }
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(documented::DocumentedFields, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GailConfig {
     /// Discriminator body. Default 2 x 128 swish.
@@ -60,7 +60,7 @@ pub struct GailConfig {
 /// KL divergence of the codes from N(0, I) is held near a target by a weight beta adjusted by
 /// dual ascent. Squeezing what D may know of its input keeps it from becoming too sure too soon,
 /// so the imitation reward stays informative for the generator.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(documented::DocumentedFields, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VailConfig {
     /// Size of the code z. Default 128.

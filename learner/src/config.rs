@@ -30,7 +30,7 @@ pub enum Init {
 }
 
 /// A multilayer perceptron body.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(documented::DocumentedFields, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NetConfig {
     /// Widths of the hidden layers. Default `[128, 128]` (the paper's MAG and GAIL; its PPO and
@@ -90,7 +90,7 @@ pub enum ExplorationNoise {
 /// the mean (and gSDE's noise) reads. The critic stays feed-forward on the observation: it is
 /// only used by the learner, on the whole buffer, and a recurrent one would double the memory
 /// actors carry and compute for nothing they act on.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(documented::DocumentedFields, Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MemoryConfig {
     /// Floats of memory per environment: the LSTM's hidden and cell state together, `size / 2`
@@ -136,7 +136,7 @@ impl Schedule {
 }
 
 /// PPO, as ML-Agents runs it, plus the KL constraint of the paper's eq. (9).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(documented::DocumentedFields, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PpoConfig {
     /// Env steps collected per update (ML-Agents `buffer_size`). Default 2048.
@@ -316,7 +316,7 @@ impl PpoConfig {
 
 /// Soft actor-critic: twin Q networks with Polyak-averaged targets, a tanh-squashed Gaussian
 /// actor and automatic entropy tuning (CleanRL / SB3 semantics).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(documented::DocumentedFields, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SacConfig {
     /// Replay buffer capacity in transitions. Default 2048 (the paper's "buffer"; 1e5 or more
@@ -346,9 +346,10 @@ pub struct SacConfig {
     /// Target entropy per action; the target is `target_entropy_scale * act_dim`. Default -1
     /// (i.e. -|A|).
     pub target_entropy_scale: f64,
-    /// Bounds of the actor's log standard deviation before squashing (Gaussian exploration).
-    /// Default [-5, 2].
+    /// Lower bound of the actor's log standard deviation before squashing (Gaussian
+    /// exploration). Default -5.
     pub log_std_min: f32,
+    /// Upper bound of the actor's log standard deviation before squashing. Default 2.
     pub log_std_max: f32,
     /// `gaussian` (a log-std output layer, CleanRL) or `gsde` (SB3's SAC `use_sde`: noise
     /// phi(s) W squashed by tanh, W from a learned `[features][actions]` log-std matrix; one W

@@ -52,7 +52,7 @@ impl Mode {
 /// Precedence, highest first: the fields below that are set (`Some`, or a non-empty list), the
 /// security settings of `secure` (which nothing overrides), the settings of `config_file`, and
 /// last mag's defaults (peer, no multicast scouting, a free port on loopback).
-#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TransportConfig {
     /// Default none: the config file's `mode`, else peer.
@@ -81,19 +81,6 @@ pub struct TransportConfig {
 pub struct Secure {
     pub dir: SecureDir,
     pub principal: Principal,
-}
-
-impl Default for TransportConfig {
-    fn default() -> Self {
-        Self {
-            mode: None,
-            listen: Vec::new(),
-            connect: Vec::new(),
-            multicast_scouting: None,
-            config_file: None,
-            secure: None,
-        }
-    }
 }
 
 /// Why a transport operation failed.
@@ -177,7 +164,10 @@ impl TransportConfig {
             "" | "null" | "peer" => Ok(Mode::Peer),
             "client" => Ok(Mode::Client),
             "router" => Ok(Mode::Router),
-            other => Err(TransportError::Config(format!("{}: mode '{other}' is not peer, client or router", path.display()))),
+            other => Err(TransportError::Config(format!(
+                "{}: mode '{other}' is not peer, client or router",
+                path.display()
+            ))),
         }
     }
 }

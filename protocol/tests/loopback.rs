@@ -276,7 +276,9 @@ async fn a_config_file_with_mode_client_yields_a_client_session() {
         let file = dir.join(format!("{mode}.json5"));
         let text = format!(r#"{{ mode: "{mode}", connect: {{ endpoints: ["tcp/127.0.0.1:{port}"] }} }}"#);
         std::fs::write(&file, text).unwrap();
-        let s = transport::open(&TransportConfig { config_file: Some(file), ..Default::default() }).await.unwrap();
+        let s = transport::open(&TransportConfig { config_file: Some(file), ..Default::default() })
+            .await
+            .unwrap();
         let publ: Publisher<TrajectoryChunk> = Publisher::declare(&s, keys.trajectory(1)).await.unwrap();
         assert!(publ.wait_for_subscribers(Duration::from_secs(10)).await.unwrap(), "{mode}: not connected");
         publ.put(&chunk(1)).await.unwrap();

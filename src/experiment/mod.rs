@@ -7,6 +7,7 @@
 //! or run config than the suite's now are refused, never mixed into the tables.
 
 mod figures;
+mod grid;
 mod paper;
 mod report;
 pub(crate) mod results;
@@ -50,6 +51,15 @@ pub struct ExperimentArgs {
     /// Runs trained at the same time (each on one thread). Default: the number of cores.
     #[arg(long)]
     jobs: Option<usize>,
+    /// Instead of a suite, any run config over lists of values and seeds, as a grid file says
+    /// (see `configs/grids/`). Default report folder `reports/grid-<file name>`.
+    #[arg(long, value_name = "FILE.toml", conflicts_with_all = ["suite", "seeds", "scenes"])]
+    grid: Option<PathBuf>,
+    /// Sets a value in every run's config before it is checked: a dotted path and a TOML value,
+    /// e.g. `ppo.learning_rate=1e-4` (repeatable). The suite's own scene, steps, seed and
+    /// demonstration count win over it; a grid's values win over it.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<crate::setting::Setting>,
 }
 
 /// One unit of work: a training run, the expert's tracking test in a scene for a seed, or the
@@ -164,11 +174,17 @@ pub fn expert_folder(out: &Path, scene_name: &str, seed: u64) -> PathBuf {
 }
 
 pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
+    let jobs_n = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    anyhow::ensure!((1..=256).contains(&jobs_n), "--jobs: {jobs_n} is not in 1..=256");
+    if let Some(file) = &a.grid {
+        let stem = file.file_stem().map_or("grid".into(), |s| s.to_string_lossy().into_owned());
+        let out = a.out.clone().unwrap_or_else(|| PathBuf::from("reports").join(format!("grid-{stem}")));
+        std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+        return grid::run(file, &a.sets, &out, jobs_n);
+    }
     anyhow::ensure!((1..=100).contains(&a.seeds), "--seeds: {} is not in 1..=100", a.seeds);
     anyhow::ensure!(!a.scenes.is_empty(), "--scene: give at least one scene");
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("reports").join(a.suite.name()));
-    let jobs_n = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    anyhow::ensure!((1..=256).contains(&jobs_n), "--jobs: {jobs_n} is not in 1..=256");
     let mut scenes = Vec::new();
     let mut hashes = std::collections::HashMap::new();
     for s in &a.scenes {
@@ -182,7 +198,7 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         hashes.insert(name.clone(), scene.config_hash());
         scenes.push((s.clone(), name));
     }
-    let specs = suite::plan(a.suite, &scenes, a.seeds)?;
+    let specs = suite::plan(a.suite, &scenes, a.seeds, &a.sets)?;
     let len = a.suite.lengths();
     let mut all: Vec<Job> = Vec::new();
     for (scene, scene_name) in &scenes {

@@ -8,7 +8,8 @@ use std::path::{Path, PathBuf};
 
 use mag_learner::config::MemoryConfig;
 
-use crate::run_config::{Algorithm, RunConfig};
+use crate::run_config::{Algorithm, Overrides, RunConfig};
+use crate::setting::Setting;
 
 /// The algorithms compared, in table order.
 pub const ALGORITHMS: [Algorithm; 4] = [Algorithm::Ppo, Algorithm::Sac, Algorithm::Gail, Algorithm::Mag];
@@ -157,7 +158,12 @@ pub fn base_config(a: Algorithm) -> &'static str {
 }
 
 /// Every run of `suite` over `scenes` (given, named) and seeds `1..=seeds`.
-pub fn plan(suite: Suite, scenes: &[(String, String)], seeds: u64) -> anyhow::Result<Vec<Spec>> {
+pub fn plan(
+    suite: Suite,
+    scenes: &[(String, String)],
+    seeds: u64,
+    sets: &[Setting],
+) -> anyhow::Result<Vec<Spec>> {
     let len = suite.lengths();
     let mut specs = Vec::new();
     for (i, (scene, scene_name)) in scenes.iter().enumerate() {
@@ -168,7 +174,7 @@ pub fn plan(suite: Suite, scenes: &[(String, String)], seeds: u64) -> anyhow::Re
         for (steps, algorithms) in lengths {
             for &algorithm in algorithms {
                 for seed in 1..=seeds {
-                    let cfg = run_config(suite, algorithm, scene, steps, seed)?;
+                    let cfg = run_config(suite, algorithm, scene, steps, seed, sets)?;
                     specs.push(Spec {
                         algorithm,
                         scene: scene.clone(),
@@ -182,7 +188,7 @@ pub fn plan(suite: Suite, scenes: &[(String, String)], seeds: u64) -> anyhow::Re
             }
         }
         for seed in 1..=seeds {
-            let mut cfg = run_config(suite, Algorithm::Mag, scene, len.long, seed)?;
+            let mut cfg = run_config(suite, Algorithm::Mag, scene, len.long, seed, sets)?;
             cfg.ppo.memory = Some(MemoryConfig::default());
             cfg.validate()?;
             specs.push(Spec {
@@ -211,13 +217,23 @@ pub fn plan(suite: Suite, scenes: &[(String, String)], seeds: u64) -> anyhow::Re
     Ok(specs)
 }
 
-fn run_config(suite: Suite, a: Algorithm, scene: &str, steps: u64, seed: u64) -> anyhow::Result<RunConfig> {
-    let mut cfg: RunConfig = toml::from_str(base_config(a))
-        .map_err(|e| anyhow::anyhow!("shipped config of {}: {e}", algorithm_name(a)))?;
-    cfg.scene = scene.to_owned();
-    cfg.steps = steps;
-    cfg.seed = seed;
-    cfg.ppo.max_steps = 0;
+fn run_config(
+    suite: Suite,
+    a: Algorithm,
+    scene: &str,
+    steps: u64,
+    seed: u64,
+    sets: &[Setting],
+) -> anyhow::Result<RunConfig> {
+    let o = Overrides {
+        sets: sets.to_vec(),
+        scene: Some(scene.to_owned()),
+        steps: Some(steps),
+        seed: Some(seed),
+        ..Overrides::default()
+    };
+    let origin = format!("the shipped config of {}", algorithm_name(a));
+    let mut cfg = RunConfig::parse_with(base_config(a), &origin, &o)?;
     cfg.demo_episodes = suite.lengths().demo_episodes;
     if suite == Suite::Quick {
         cfg.sac.warmup_steps = cfg.sac.warmup_steps.min(steps / 4);
@@ -235,7 +251,7 @@ mod tests {
     fn the_paper_suite_holds_the_papers_runs() {
         let scenes: Vec<(String, String)> =
             (1..=3).map(|i| (format!("scene{i}"), format!("scene{i}"))).collect();
-        let specs = plan(Suite::Paper, &scenes, 3).unwrap();
+        let specs = plan(Suite::Paper, &scenes, 3, &[]).unwrap();
         // 4 algorithms x 3 scenes at 100k, 3 algorithms x 2 scenes at 20k, MAG with memory in 3
         // scenes at 100k, 3 seeds each.
         assert_eq!(specs.len(), (12 + 6 + 3) * 3);

@@ -21,6 +21,11 @@ pub struct LearnerArgs {
     /// Run config.
     #[arg(long)]
     pub config: PathBuf,
+    /// Sets a config value before it is checked: a dotted path and a TOML value, e.g.
+    /// `ppo.learning_rate=1e-4` or `ppo.policy.hidden=[64,64]` (repeatable; recorded in the run
+    /// folder's `config.toml`).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<crate::setting::Setting>,
     /// Run folder: checkpoints, metrics, policy, summaries.
     #[arg(long)]
     pub out: PathBuf,
@@ -43,7 +48,8 @@ pub struct LearnerArgs {
 }
 
 pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
-    let cfg = RunConfig::load(&a.config)?;
+    let o = crate::run_config::Overrides { sets: a.sets.clone(), ..Default::default() };
+    let cfg = RunConfig::load_with(&a.config, &o)?;
     let scene = Scene::load(&cfg.scene)?;
     scene.auv().context("the distributed runtime trains in AUV scenes")?;
     let run_dir = RunDir::new(&a.out);

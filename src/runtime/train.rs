@@ -46,6 +46,11 @@ pub struct TrainArgs {
     /// Actor processes (default: the config's `actors`).
     #[arg(long)]
     pub actors: Option<u32>,
+    /// Sets a config value before it is checked: a dotted path and a TOML value, e.g.
+    /// `ppo.learning_rate=1e-4` or `ppo.policy.hidden=[64,64]` (repeatable; recorded in the run
+    /// folder's `config.toml`). The named flags above win over it.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub sets: Vec<crate::setting::Setting>,
     /// Run folder.
     #[arg(long, default_value = "runs/train")]
     pub out: PathBuf,
@@ -179,6 +184,7 @@ impl Supervisor {
     /// command line of every process.
     fn prepare(a: &TrainArgs) -> anyhow::Result<Self> {
         let o = Overrides {
+            sets: a.sets.clone(),
             scene: a.scene.clone(),
             steps: a.steps,
             seed: a.seed,
@@ -280,6 +286,13 @@ impl Supervisor {
             cfg.actors,
             cfg.seed,
             self.run_dir.logs().display()
+        );
+        let secure = self.secure.as_ref().map_or(String::new(), |d| format!(" --secure {}", d.display()));
+        eprintln!(
+            "mag train: watch it with `mag monitor --run {run} --connect {e}{secure}` or \
+             `python examples/monitor.py --run {run} --connect {e}`",
+            run = self.run_id,
+            e = self.endpoint
         );
         Ok(())
     }
