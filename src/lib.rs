@@ -20,6 +20,7 @@ pub mod experiment;
 pub mod inspect;
 pub mod learn;
 pub mod ledger;
+pub mod onnx;
 pub mod plot;
 pub mod policy;
 pub mod progress;

@@ -3,7 +3,7 @@
 //! message and a non-zero exit.
 
 use clap::{Parser, Subcommand};
-use mag::{bench, certs, config_doc, demo, eval, experiment, inspect, learn, progress, runtime};
+use mag::{bench, certs, config_doc, demo, eval, experiment, inspect, learn, onnx, progress, runtime};
 
 /// Multi-agent GAIL for AUV target tracking.
 #[derive(Parser, Debug)]
@@ -41,6 +41,8 @@ enum Command {
     Monitor(runtime::monitor::MonitorArgs),
     /// Measure throughput.
     Bench(bench::BenchArgs),
+    /// Write a policy file as an ONNX model: `mag export --onnx POLICY.magpol OUT.onnx`.
+    Export(onnx::ExportArgs),
     /// Run configs: `mag config show --config C [--set KEY=VALUE ...]`.
     #[command(subcommand)]
     Config(ConfigCommand),
@@ -91,6 +93,7 @@ fn main() -> std::process::ExitCode {
         Command::Monitor(a) => block_on(runtime::monitor::run(a)),
         Command::Bench(a) => bench::run(a),
         Command::Config(ConfigCommand::Show(a)) => config_doc::show(a),
+        Command::Export(a) => onnx::run(a),
         Command::Scene { scene } => {
             mag_sim::scene::Scene::load(&scene).map(|s| print!("{}", s.to_toml())).map_err(Into::into)
         }

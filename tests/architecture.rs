@@ -158,7 +158,7 @@ const LAYERS: [&[&str]; 4] = [
     &["setting", "run_config", "summary", "ledger", "trace"],
     &["config_doc", "policy", "demo", "plot", "table", "progress"],
     &["run_end", "sync_run", "learn", "runtime"],
-    &["experiment", "eval", "inspect", "certs", "bench"],
+    &["experiment", "eval", "inspect", "certs", "bench", "onnx"],
 ];
 
 #[test]

@@ -400,3 +400,17 @@ fn set_overrides_are_recorded_shown_and_a_run_folder_is_evaluated_in_its_scene()
     let none = mag(&["eval", "--run", dir.join("nothing").to_str().unwrap()]);
     assert!(!none.status.success() && text(&none).contains("nothing"), "{}", text(&none));
 }
+
+#[test]
+fn export_refuses_a_missing_or_damaged_policy_file_naming_it() {
+    let dir = scratch("export");
+    let out = dir.join("p.onnx");
+    let missing = dir.join("none.magpol");
+    let o = mag(&["export", "--onnx", missing.to_str().unwrap(), out.to_str().unwrap()]);
+    assert!(!o.status.success() && text(&o).contains("none.magpol"), "{}", text(&o));
+    let damaged = dir.join("bad.magpol");
+    std::fs::write(&damaged, b"MAGP not a policy").unwrap();
+    let o = mag(&["export", "--onnx", damaged.to_str().unwrap(), out.to_str().unwrap()]);
+    assert!(!o.status.success() && text(&o).contains("bad.magpol"), "{}", text(&o));
+    assert!(!out.exists(), "nothing written for a bad policy");
+}

@@ -33,12 +33,13 @@ def run(*args) -> str:
     return p.stdout
 
 
-def _policy(mag_bin, scratch, name, extra):
-    """A PPO policy for scene 1 after one short update (its weights need only be a policy's)."""
+def _policy(mag_bin, scratch, name, extra, config="ppo-scene1.toml", sets=()):
+    """A policy for scene 1 after a short training (its weights need only be a policy's)."""
     cfg = scratch / f"{name}.toml"
-    cfg.write_text((REPO / "configs/runs/ppo-scene1.toml").read_text() + extra)
+    cfg.write_text((REPO / "configs/runs" / config).read_text() + extra)
     out = scratch / name
-    run(mag_bin, "learn", "--config", cfg, "--steps", "2048", "--seed", "5", "--eval-episodes", "0", "--out", out)
+    args = [a for s in sets for a in ("--set", s)]
+    run(mag_bin, "learn", "--config", cfg, "--steps", "2048", "--seed", "5", "--eval-episodes", "0", "--out", out, *args)
     return out / "policy.magpol"
 
 
@@ -50,3 +51,14 @@ def feed_forward_policy(mag_bin, scratch):
 @pytest.fixture(scope="session")
 def recurrent_policy(mag_bin, scratch):
     return _policy(mag_bin, scratch, "memory", "\n[ppo.memory]\nsize = 16\nsequence_length = 16\n")
+
+
+@pytest.fixture(scope="session")
+def gsde_policy(mag_bin, scratch):
+    return _policy(mag_bin, scratch, "gsde", "", sets=("ppo.exploration=gsde", "ppo.max_grad_norm=0.5"))
+
+
+@pytest.fixture(scope="session")
+def squashed_policy(mag_bin, scratch):
+    """SAC's tanh-squashed head."""
+    return _policy(mag_bin, scratch, "sac", "", config="sac-scene1.toml", sets=("sac.warmup_steps=512",))

@@ -225,3 +225,28 @@ fn write_tables(grid: &GridFile, runs: &[GridRun], out: &Path) -> anyhow::Result
     std::fs::write(out.join("grid.md"), md).context("writing grid.md")?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_shipped_grid_plans_and_a_bad_one_is_named() {
+        for entry in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/configs/grids")).unwrap() {
+            let path = entry.unwrap().path();
+            let (grid, runs) = plan(&path, &[]).unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+            let combinations: usize = grid.values.values().map(Vec::len).product();
+            assert_eq!(runs.len(), combinations * grid.seeds.len(), "{}", path.display());
+        }
+        let dir = std::env::temp_dir().join(format!("mag-grid-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let bad = dir.join("bad.toml");
+        let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs/ppo-scene1.toml");
+        std::fs::write(&bad, format!("config = \"{cfg}\"\n[values]\n\"ppo.gama\" = [0.9]\n")).unwrap();
+        let e = format!("{:#}", plan(&bad, &[]).err().unwrap());
+        assert!(e.contains("bad.toml") && e.contains("ppo.gama"), "{e}");
+        std::fs::write(&bad, format!("config = \"{cfg}\"\nseed = [1]\n")).unwrap();
+        let e = format!("{:#}", plan(&bad, &[]).err().unwrap());
+        assert!(e.contains("bad.toml") && e.contains("seed"), "{e}");
+    }
+}
