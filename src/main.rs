@@ -33,6 +33,8 @@ enum Command {
     Learner(runtime::learner::LearnerArgs),
     /// The discriminator process: GAIL scoring and training.
     Discriminator(runtime::discriminator::DiscriminatorArgs),
+    /// A trained policy as the controller of vehicles over Zenoh (`mag/<run>/vehicle/<id>/...`).
+    Drive(runtime::drive::DriveArgs),
     /// A Zenoh router for runs across hosts.
     Router(runtime::router::RouterArgs),
     /// Make a secure run's authority, certificates, passwords and Zenoh configs (`--secure DIR`).
@@ -89,6 +91,7 @@ fn main() -> std::process::ExitCode {
         Command::Learner(a) => block_on(runtime::learner::run(a)),
         Command::Discriminator(a) => block_on(runtime::discriminator::run(a)),
         Command::Router(a) => block_on(runtime::router::run(a)),
+        Command::Drive(a) => block_on(runtime::drive::run(a)),
         Command::Certs(a) => certs::run(a),
         Command::Monitor(a) => block_on(runtime::monitor::run(a)),
         Command::Bench(a) => bench::run(a),

@@ -32,6 +32,8 @@ pub enum Role {
     Learner,
     Discriminator,
     Monitor,
+    /// `mag drive`.
+    Controller,
 }
 
 impl Role {
@@ -41,11 +43,14 @@ impl Role {
             Role::Learner => "learner",
             Role::Discriminator => "discriminator",
             Role::Monitor => "monitor",
+            Role::Controller => "controller",
         }
     }
 
     pub fn parse(s: &str) -> Option<Role> {
-        [Role::Actor, Role::Learner, Role::Discriminator, Role::Monitor].into_iter().find(|r| r.as_str() == s)
+        [Role::Actor, Role::Learner, Role::Discriminator, Role::Monitor, Role::Controller]
+            .into_iter()
+            .find(|r| r.as_str() == s)
     }
 }
 
@@ -161,6 +166,18 @@ impl RunKeys {
     pub fn control(&self) -> String {
         format!("{}/control", self.prefix)
     }
+
+    /// A vehicle's messages of one kind: `observation`, `command` or `reset` (see
+    /// [`crate::vehicle`]); `*` for every vehicle (subscription).
+    pub fn vehicle(&self, id: &str, kind: &str) -> String {
+        format!("{}/vehicle/{id}/{kind}", self.prefix)
+    }
+
+    /// The vehicle id of a vehicle key of `kind`.
+    pub fn parse_vehicle<'k>(&self, key: &'k str, kind: &str) -> Option<&'k str> {
+        let rest = key.strip_prefix(&self.prefix)?.strip_prefix("/vehicle/")?;
+        rest.strip_suffix(kind)?.strip_suffix('/')
+    }
 }
 
 /// A random id for one process start: its member token's last part, and its chunks'
@@ -184,6 +201,9 @@ mod tests {
         let m = k.member(Role::Actor, 7, 0xabc);
         assert_eq!(k.parse_member(&m), Some((Role::Actor, 7, 0xabc)));
         assert_eq!(k.parse_member("mag/other/member/actor/7/0abc"), None);
+        assert_eq!(k.vehicle("*", "observation"), "mag/exp-1/vehicle/*/observation");
+        assert_eq!(k.parse_vehicle(&k.vehicle("auv-2", "reset"), "reset"), Some("auv-2"));
+        assert_eq!(k.parse_vehicle(&k.vehicle("auv-2", "reset"), "command"), None);
     }
 
     #[test]

@@ -31,3 +31,4 @@ pub mod spaces;
 pub mod stats;
 #[cfg(feature = "transport")]
 pub mod transport;
+pub mod vehicle;

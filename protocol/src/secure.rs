@@ -40,15 +40,21 @@ pub enum Principal {
     Actor,
     /// `mag monitor`, the supervisor of `mag train`, and any dashboard: reads metrics and membership.
     Monitor,
+    /// A vehicle (or its bridge) that `mag drive` steers: sends observations, reads commands.
+    Vehicle,
+    /// `mag drive`: answers vehicles' observations with commands.
+    Controller,
 }
 
 impl Principal {
-    pub const ALL: [Principal; 5] = [
+    pub const ALL: [Principal; 7] = [
         Principal::Router,
         Principal::Learner,
         Principal::Discriminator,
         Principal::Actor,
         Principal::Monitor,
+        Principal::Vehicle,
+        Principal::Controller,
     ];
 
     /// Its name: certificate common name, Zenoh user name, file stem, ACL subject.
@@ -59,6 +65,8 @@ impl Principal {
             Principal::Discriminator => "discriminator",
             Principal::Actor => "actor",
             Principal::Monitor => "monitor",
+            Principal::Vehicle => "vehicle",
+            Principal::Controller => "controller",
         }
     }
 }
@@ -250,6 +258,17 @@ impl Grants {
             Principal::Monitor => {
                 Grants { subscribes: &["metrics/**"], watches: &["member/**"], ..Grants::default() }
             }
+            Principal::Vehicle => Grants {
+                puts: &["vehicle/*/observation", "vehicle/*/reset"],
+                subscribes: &["vehicle/*/command"],
+                ..Grants::default()
+            },
+            Principal::Controller => Grants {
+                puts: &["vehicle/*/command", "metrics/controller/*"],
+                heard: &["metrics/**"],
+                subscribes: &["vehicle/*/observation", "vehicle/*/reset"],
+                ..Grants::default()
+            },
             Principal::Router => Grants::default(),
         }
     }

@@ -441,6 +441,82 @@ impl JsonSubscriber {
     }
 }
 
+/// Publishes raw bytes for clients that do not speak mag's codec (vehicles, see
+/// [`crate::vehicle`]): Drop congestion control and express delivery, as a control loop
+/// wants, since a command that cannot go out now is superseded by the next one.
+pub struct BytesPublisher {
+    inner: zenoh::pubsub::Publisher<'static>,
+    key: String,
+}
+
+impl BytesPublisher {
+    pub async fn declare(session: &Session, key: String) -> Result<Self, TransportError> {
+        let inner = session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Drop)
+            .express(true)
+            .await
+            .map_err(|e| TransportError::Declare {
+                what: "publisher",
+                key: key.clone(),
+                message: e.to_string(),
+            })?;
+        Ok(Self { inner, key })
+    }
+
+    pub async fn put(&self, bytes: Vec<u8>) -> Result<(), TransportError> {
+        self.inner
+            .put(bytes)
+            .await
+            .map_err(|e| TransportError::Send { key: self.key.clone(), message: e.to_string() })
+    }
+
+    /// As [`Publisher::wait_for_subscribers`].
+    pub async fn wait_for_subscribers(&self, timeout: Duration) -> Result<bool, TransportError> {
+        let key = self.key.clone();
+        wait_matching(timeout, || async {
+            self.inner
+                .matching_status()
+                .await
+                .map(|m| m.matching())
+                .map_err(|e| TransportError::Send { key: key.clone(), message: e.to_string() })
+        })
+        .await
+    }
+}
+
+/// Receives raw bytes and their keys from a key expression through a FIFO of fixed capacity;
+/// a payload longer than `limit` bytes is cut to `limit + 1` (it is refused by size anyway).
+pub struct BytesSubscriber {
+    inner: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
+    key: String,
+    limit: usize,
+}
+
+impl BytesSubscriber {
+    pub async fn declare(
+        session: &Session,
+        key: String,
+        capacity: usize,
+        limit: usize,
+    ) -> Result<Self, TransportError> {
+        let inner = declare_fifo_subscriber(session, &key, capacity).await?;
+        Ok(Self { inner, key, limit })
+    }
+
+    pub async fn recv(&self) -> Result<(String, Vec<u8>), TransportError> {
+        let sample =
+            self.inner.recv_async().await.map_err(|_| TransportError::Closed { key: self.key.clone() })?;
+        let payload = sample.payload();
+        let bytes: Vec<u8> = if payload.len() > self.limit {
+            payload.to_bytes()[..self.limit + 1].to_vec()
+        } else {
+            payload.to_bytes().into_owned()
+        };
+        Ok((sample.key_expr().as_str().to_owned(), bytes))
+    }
+}
+
 /// A message as received: where it came from and whether it decoded.
 #[derive(Debug)]
 pub struct Received<M> {

@@ -2,6 +2,7 @@
 //! transport, the learners' updates, the distributed runtime. The micro-benchmarks (simulator
 //! steps, the policy forward pass, the codec) are divan benches: `cargo bench`.
 
+mod drive;
 mod learner;
 mod protocol;
 mod runtime;
@@ -22,6 +23,12 @@ enum BenchWhat {
         /// Repeats; the median is reported.
         #[arg(long, default_value_t = 5)]
         repeats: usize,
+    },
+    /// `mag drive` on loopback: latency from a vehicle's observation to its command.
+    Drive {
+        /// Observations timed (after 200 not timed).
+        #[arg(long, default_value_t = 5000)]
+        samples: usize,
     },
     /// PPO and SAC updates and GAIL scoring and training on burn (one thread), and the
     /// process's peak memory.
@@ -59,6 +66,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     match a.what {
         BenchWhat::Protocol { repeats } => protocol::run(repeats),
         BenchWhat::Learner { repeats } => learner::run(repeats),
+        BenchWhat::Drive { samples } => drive::run(samples),
         BenchWhat::Runtime { steps, out } => runtime::run(steps, &out),
         BenchWhat::Secure { steps, repeats, out } => secure::run(steps, repeats, &out),
     }

@@ -10,15 +10,16 @@ use super::net;
 
 #[derive(Args, Debug)]
 pub struct RouterArgs {
-    /// Endpoints to listen on (repeatable). Default `tcp/0.0.0.0:7447`, with `--secure`
-    /// `quic/0.0.0.0:7447`.
+    /// Endpoints to listen on (repeatable). Default: the Zenoh config file's, else
+    /// `tcp/0.0.0.0:7447`, with `--secure` `quic/0.0.0.0:7447`.
     #[arg(long)]
     pub listen: Vec<String>,
     /// Other routers to connect to (repeatable).
     #[arg(long)]
     pub connect: Vec<String>,
-    /// A Zenoh JSON5 config file applied before the flags above.
-    #[arg(long)]
+    /// A Zenoh JSON5 config file (or the `ZENOH_CONFIG` variable); its settings stand where
+    /// no flag above is given.
+    #[arg(long, env = "ZENOH_CONFIG")]
     pub zenoh_config: Option<std::path::PathBuf>,
     /// A secure run's folder made by `mag certs`: QUIC (TLS 1.3) only, client certificates of the run's
     /// authority and passwords required, and the access rules of every role enforced here.
@@ -27,7 +28,7 @@ pub struct RouterArgs {
 }
 
 pub async fn run(a: RouterArgs) -> anyhow::Result<()> {
-    let listen = if !a.listen.is_empty() {
+    let listen = if !a.listen.is_empty() || a.zenoh_config.is_some() {
         a.listen.clone()
     } else if a.secure.is_some() {
         vec!["quic/0.0.0.0:7447".to_owned()]
@@ -47,7 +48,7 @@ pub async fn run(a: RouterArgs) -> anyhow::Result<()> {
     tracing::info!(
         "router {} listening on {}{}",
         session.zid(),
-        listen.join(", "),
+        if listen.is_empty() { "the config file's endpoints".to_owned() } else { listen.join(", ") },
         if cfg.secure.is_some() { " (secure: QUIC/TLS 1.3, client certificates, access rules)" } else { "" }
     );
     let _ = shutdown.changed().await;
