@@ -14,7 +14,8 @@ fuzz_target!(|data: &[u8]| {
         if msg.snapshot.validate().is_ok() && msg.snapshot.parameter_count() < 1 << 20 {
             let obs = vec![0.5; msg.snapshot.obs_dim as usize];
             let mut out = vec![0.0; msg.snapshot.act_dim as usize];
-            msg.snapshot.mean_action(&obs, &mut [], &mut out, &mut Scratch::default());
+            let mut memory = vec![0.0; msg.snapshot.memory_size()];
+            msg.snapshot.mean_action(&obs, &mut memory, &mut out, &mut Scratch::default());
         }
     }
     let _ = codec::decode::<PolicySnapshot>(data);
