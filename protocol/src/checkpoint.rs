@@ -133,7 +133,8 @@ pub fn decode(path: &Path, kind: CheckpointKind, bytes: &[u8]) -> Result<Checkpo
     }
     let body = &bytes[HEADER..HEADER + len as usize];
     let crc = u32_at(HEADER + len as usize);
-    if crc32fast::hash(body) != crc {
+    // Under the fuzzer the checksum is not enforced, so that it reaches the body decoder.
+    if crc32fast::hash(body) != crc && !cfg!(fuzzing) {
         return Err(damaged("checksum mismatch".into()));
     }
     let config = bincode::config::standard().with_limit::<{ MAX_BODY as usize }>();
