@@ -58,6 +58,32 @@ def tracking_test(model, norm, scene, episodes, seed):
     return float(np.mean(distances)), captured / episodes
 
 
+def train_and_test(model, env, a, implementation):
+    """Trains `model` for `a.steps`, runs the tracking test, prints the figures (and writes them to
+    `a.json`)."""
+    captures = Captures()
+    t = time.perf_counter()
+    model.learn(total_timesteps=a.steps, callback=captures)
+    wall = time.perf_counter() - t
+    env.training = False
+    d, reached = tracking_test(model, env, a.scene, a.test_episodes, seed=1_000 + a.seed)
+    figures = {
+        "implementation": implementation,
+        "scene": a.scene,
+        "seed": a.seed,
+        "steps": a.steps,
+        "wall_time_s": round(wall, 1),
+        "training_episodes": captures.episodes,
+        "training_capture_rate": captures.captures / max(captures.episodes, 1),
+        "tracking_mean_distance_m": d,
+        "tracking_episodes_reaching_target": reached,
+    }
+    print(json.dumps(figures, indent=2))
+    if a.json:
+        with open(a.json, "w") as f:
+            json.dump(figures, f, indent=2)
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scene", default="scene1")
@@ -88,27 +114,7 @@ def main():
         device="cpu",
         verbose=0,
     )
-    captures = Captures()
-    t = time.perf_counter()
-    model.learn(total_timesteps=a.steps, callback=captures)
-    wall = time.perf_counter() - t
-    env.training = False
-    d, reached = tracking_test(model, env, a.scene, a.test_episodes, seed=1_000 + a.seed)
-    figures = {
-        "implementation": "stable-baselines3 PPO",
-        "scene": a.scene,
-        "seed": a.seed,
-        "steps": a.steps,
-        "wall_time_s": round(wall, 1),
-        "training_episodes": captures.episodes,
-        "training_capture_rate": captures.captures / max(captures.episodes, 1),
-        "tracking_mean_distance_m": d,
-        "tracking_episodes_reaching_target": reached,
-    }
-    print(json.dumps(figures, indent=2))
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump(figures, f, indent=2)
+    train_and_test(model, env, a, "stable-baselines3 PPO")
 
 
 if __name__ == "__main__":

@@ -10,15 +10,13 @@ the temperature tuned from 1.0 towards an entropy of -2, observations normalised
 """
 
 import argparse
-import json
-import time
 
 import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.vec_env import VecNormalize
 
 from mag_auv.sb3 import Sb3VecEnv
-from sb3_ppo import Captures, tracking_test
+from sb3_ppo import train_and_test
 
 
 def main():
@@ -50,28 +48,7 @@ def main():
         device="cpu",
         verbose=0,
     )
-    captures = Captures()
-    t = time.perf_counter()
-    model.learn(total_timesteps=a.steps, callback=captures)
-    wall = time.perf_counter() - t
-    env.training = False
-    d, reached = tracking_test(model, env, a.scene, a.test_episodes, seed=1_000 + a.seed)
-    figures = {
-        "implementation": "stable-baselines3 SAC",
-        "scene": a.scene,
-        "seed": a.seed,
-        "steps": a.steps,
-        "wall_time_s": round(wall, 1),
-        "training_episodes": captures.episodes,
-        "training_capture_rate": captures.captures / max(captures.episodes, 1),
-        "tracking_mean_distance_m": d,
-        "tracking_episodes_reaching_target": reached,
-    }
-    print(json.dumps(figures, indent=2))
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump(figures, f, indent=2)
-
+    train_and_test(model, env, a, "stable-baselines3 SAC")
 
 if __name__ == "__main__":
     main()

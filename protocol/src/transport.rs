@@ -333,15 +333,7 @@ impl<M: Message> Publisher<M> {
     /// `timeout` passes; true when one does. Discovery is asynchronous: a put before any
     /// subscriber is known reaches nobody.
     pub async fn wait_for_subscribers(&self, timeout: Duration) -> Result<bool, TransportError> {
-        let key = self.key.clone();
-        wait_matching(timeout, || async {
-            self.inner
-                .matching_status()
-                .await
-                .map(|m| m.matching())
-                .map_err(|e| TransportError::Send { key: key.clone(), message: e.to_string() })
-        })
-        .await
+        wait_for_subscribers(&self.inner, &self.key, timeout).await
     }
 
     /// Sends already-encoded bytes (or anything else: tests use it to send garbage).
@@ -353,6 +345,22 @@ impl<M: Message> Publisher<M> {
             .map_err(|e| TransportError::Send { key: self.key.clone(), message: e.to_string() })?;
         Ok(n)
     }
+}
+
+/// Waits until a subscriber matches `publisher`'s key, or `timeout` passes; true when one does.
+async fn wait_for_subscribers(
+    publisher: &zenoh::pubsub::Publisher<'static>,
+    key: &str,
+    timeout: Duration,
+) -> Result<bool, TransportError> {
+    wait_matching(timeout, || async {
+        publisher
+            .matching_status()
+            .await
+            .map(|m| m.matching())
+            .map_err(|e| TransportError::Send { key: key.to_owned(), message: e.to_string() })
+    })
+    .await
 }
 
 /// Polls `matching` every 10 ms until it is true or `timeout` has passed.
@@ -473,15 +481,7 @@ impl BytesPublisher {
 
     /// As [`Publisher::wait_for_subscribers`].
     pub async fn wait_for_subscribers(&self, timeout: Duration) -> Result<bool, TransportError> {
-        let key = self.key.clone();
-        wait_matching(timeout, || async {
-            self.inner
-                .matching_status()
-                .await
-                .map(|m| m.matching())
-                .map_err(|e| TransportError::Send { key: key.clone(), message: e.to_string() })
-        })
-        .await
+        wait_for_subscribers(&self.inner, &self.key, timeout).await
     }
 }
 
