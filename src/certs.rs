@@ -1,6 +1,6 @@
-//! `mag certs`: a secure run's folder (see `mag_protocol::secure`): its own certificate
-//! authority, a certificate, key and password per principal, the router's password dictionary,
-//! and each principal's Zenoh config file.
+//! `mag certs`: a secure run's folders (see `mag_protocol::secure`): its own certificate
+//! authority apart, and per principal a folder with only its certificate, key and password (the
+//! router's: its dictionary), the authority's certificate, and its Zenoh config file.
 
 use std::io::Write;
 use std::os::unix::fs::OpenOptionsExt;
@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use mag_protocol::secure::{Principal, SecureDir};
+use mag_protocol::secure::{Principal, RunCerts};
 use rand::Rng;
 use rcgen::{
     BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, Issuer, KeyPair,
@@ -25,6 +25,10 @@ pub struct CertsArgs {
     /// `127.0.0.1` are always named.
     #[arg(long, num_args = 1..)]
     pub hosts: Vec<String>,
+    /// One identity per actor id 0..N (`actor-<id>`), each allowed to put only on its own keys,
+    /// instead of the one `actor` certificate every actor shares (which any actor id may use).
+    #[arg(long, value_name = "N")]
+    pub actors: Option<u32>,
     /// Replace the files of an earlier `mag certs` in the folder (every process then needs the new ones).
     #[arg(long)]
     pub force: bool,
@@ -38,22 +42,37 @@ struct File {
 }
 
 pub fn run(a: CertsArgs) -> anyhow::Result<()> {
-    let dir = make(&a.out, &a.hosts, a.force)?;
+    let certs = make(&a.out, &a.hosts, a.actors, a.force)?;
+    let names: Vec<String> = principals(a.actors).into_iter().map(|p| p.name()).collect();
     println!(
-        "wrote a secure run's authority, certificates and passwords for {} to {}; the router is named {}",
-        Principal::ALL.map(|p| p.name()).join(", "),
+        "wrote a secure run's authority and a folder per principal to {}: {}; the router is named {}",
         a.out.display(),
+        names.join(", "),
         router_names(&a.hosts).join(", ")
     );
-    println!("keep {} off the run's hosts: it makes certificates", dir.ca_key().display());
+    println!(
+        "give each process only its own folder; keep {} off the run's hosts: it makes certificates",
+        certs.authority().display()
+    );
     Ok(())
 }
 
-/// Writes a secure run's folder at `out` (see the module's doc); refuses to replace an earlier
+/// Every principal of a run: one shared actor identity, or `actors` own ones.
+pub fn principals(actors: Option<u32>) -> Vec<Principal> {
+    let mut all: Vec<Principal> = Principal::ALL.into_iter().filter(|p| *p != Principal::Actor).collect();
+    match actors {
+        None => all.push(Principal::Actor),
+        Some(n) => all.extend((0..n).map(Principal::ActorId)),
+    }
+    all
+}
+
+/// Writes a secure run's folders at `out` (see the module's doc); refuses to replace an earlier
 /// one's files unless `force`.
-pub fn make(out: &Path, hosts: &[String], force: bool) -> anyhow::Result<SecureDir> {
-    let dir = SecureDir::new(out);
-    let files = material(&dir, hosts)?;
+pub fn make(out: &Path, hosts: &[String], actors: Option<u32>, force: bool) -> anyhow::Result<RunCerts> {
+    let certs = RunCerts::new(out);
+    let principals = principals(actors);
+    let files = material(&certs, &principals, hosts)?;
     if !force && let Some(f) = files.iter().find(|f| f.path.exists()) {
         anyhow::bail!(
             "{} exists: {} already holds a secure run's files (pass --force to replace them)",
@@ -61,20 +80,21 @@ pub fn make(out: &Path, hosts: &[String], force: bool) -> anyhow::Result<SecureD
             out.display()
         );
     }
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     for f in &files {
+        let dir = f.path.parent().expect("a file in a folder");
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         write(&f.path, &f.text, f.secret)?;
     }
     // The config files name the folder's files by their absolute paths (they are read from
     // anywhere), written once they are all there; a client's holds its password.
     let abs =
-        SecureDir::new(std::fs::canonicalize(out).with_context(|| format!("resolving {}", out.display()))?);
-    for p in Principal::ALL {
-        let doc = abs.config_document(p)?;
+        RunCerts::new(std::fs::canonicalize(out).with_context(|| format!("resolving {}", out.display()))?);
+    for &p in &principals {
+        let doc = abs.of(p).config_document(p)?;
         let text = format!("{}\n", serde_json::to_string_pretty(&doc)?);
-        write(&dir.config(p), &text, p != Principal::Router)?;
+        write(&certs.of(p).config(p), &text, p != Principal::Router)?;
     }
-    Ok(dir)
+    Ok(certs)
 }
 
 fn router_names(hosts: &[String]) -> Vec<String> {
@@ -89,7 +109,7 @@ fn router_names(hosts: &[String]) -> Vec<String> {
 
 /// Every file but the config files, made in memory first so that a bad host name fails before
 /// anything is written.
-fn material(dir: &SecureDir, hosts: &[String]) -> anyhow::Result<Vec<File>> {
+fn material(certs: &RunCerts, principals: &[Principal], hosts: &[String]) -> anyhow::Result<Vec<File>> {
     let mut ca = CertificateParams::new(Vec::<String>::new())?;
     ca.is_ca = IsCa::Ca(BasicConstraints::Constrained(0));
     ca.distinguished_name.push(DnType::CommonName, "mag run authority");
@@ -97,33 +117,37 @@ fn material(dir: &SecureDir, hosts: &[String]) -> anyhow::Result<Vec<File>> {
         vec![KeyUsagePurpose::KeyCertSign, KeyUsagePurpose::CrlSign, KeyUsagePurpose::DigitalSignature];
     let ca_key = KeyPair::generate()?;
     let ca_cert = ca.self_signed(&ca_key)?;
+    let authority = certs.authority();
     let mut files = vec![
-        File { path: dir.ca_cert(), text: ca_cert.pem(), secret: false },
-        File { path: dir.ca_key(), text: ca_key.serialize_pem(), secret: true },
+        File { path: authority.join("ca.pem"), text: ca_cert.pem(), secret: false },
+        File { path: certs.ca_key(), text: ca_key.serialize_pem(), secret: true },
     ];
     let issuer = Issuer::new(ca, ca_key);
     let mut dictionary = String::new();
-    for p in Principal::ALL {
-        let names = if p == Principal::Router { router_names(hosts) } else { vec![p.name().to_owned()] };
+    for &p in principals {
+        let dir = certs.of(p);
+        let name = p.name();
+        let names = if p == Principal::Router { router_names(hosts) } else { vec![name.clone()] };
         let mut params = CertificateParams::new(names.clone()).with_context(|| {
             format!("--hosts: a name or address of {names:?} is not valid in a certificate")
         })?;
         // The common name is what the router's access rules know the principal by.
-        params.distinguished_name.push(DnType::CommonName, p.name());
+        params.distinguished_name.push(DnType::CommonName, name.as_str());
         params.extended_key_usages =
             vec![ExtendedKeyUsagePurpose::ServerAuth, ExtendedKeyUsagePurpose::ClientAuth];
         params.key_usages = vec![KeyUsagePurpose::DigitalSignature, KeyUsagePurpose::KeyEncipherment];
         let key = KeyPair::generate()?;
         let cert = params.signed_by(&key, &issuer)?;
+        files.push(File { path: dir.ca_cert(), text: ca_cert.pem(), secret: false });
         files.push(File { path: dir.cert(p), text: cert.pem(), secret: false });
         files.push(File { path: dir.key(p), text: key.serialize_pem(), secret: true });
         if p != Principal::Router {
             let password = password();
-            dictionary.push_str(&format!("{}:{password}\n", p.name()));
+            dictionary.push_str(&format!("{name}:{password}\n"));
             files.push(File { path: dir.password(p), text: format!("{password}\n"), secret: true });
         }
     }
-    files.push(File { path: dir.dictionary(), text: dictionary, secret: true });
+    files.push(File { path: certs.of(Principal::Router).dictionary(), text: dictionary, secret: true });
     Ok(files)
 }
 

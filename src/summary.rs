@@ -106,7 +106,7 @@ pub struct ExpertSummary {
 
 #[cfg(test)]
 mod tests {
-    use mag_learner::service::accounting::{Accounting, BooksReport, Counts};
+    use mag_learner::service::accounting::{Accounting, BooksReport, Counts, Limits};
 
     use super::*;
 
@@ -114,7 +114,7 @@ mod tests {
     /// `None` (actor ids as map keys did).
     #[test]
     fn a_run_summary_reads_back_its_runtime_report_with_books_keyed_by_actor() {
-        let mut books = Accounting::new(false, 4);
+        let mut books = Accounting::new(false, Limits::default());
         books.published_by_actor.entry(3).or_default().insert("00000000000000aa".into(), Counts::default());
         books.invalid_by_actor.entry(5).or_default().insert("non_finite".into(), Counts::default());
         let summary = RunSummary {

@@ -305,19 +305,8 @@ impl Actor {
         let links = Links::open(&a, id).await?;
         let model = AuvModel::new(&a.scene);
         let life = Life::begin(&links.session, &a, id, &model).await?;
-        let hello = Hello {
-            protocol_version: PROTOCOL_VERSION,
-            run: a.keys.run().to_owned(),
-            role: Role::Actor,
-            id,
-            incarnation: life.incarnation,
-            obs_dim: AUV_OBS_DIM as u32,
-            act_dim: AUV_ACT_DIM as u32,
-            config_hash: a.config_hash,
-        };
-        match handshake::greet(&links.session, &a.keys.hello(), &hello, shutdown).await? {
-            None => return Ok(None),
-            Some(theirs) => drop(theirs?),
+        if !greet(&links, &a, id, life.incarnation, shutdown).await? {
+            return Ok(None);
         }
         let Some(policy) =
             fetch_policy(&links.session, &a.keys.policy_latest(), a.keys.run(), shutdown).await?
@@ -570,6 +559,10 @@ impl Actor {
         };
         self.policy = p;
         self.life = Life::begin(&self.links.session, &self.a, id, &self.model).await?;
+        // The learner takes chunks of an incarnation that greeted it, and only those.
+        if !greet(&self.links, &self.a, id, self.life.incarnation, shutdown).await? {
+            return Ok(false);
+        }
         self.behind = Behind::default();
         self.totals.leases_expired += 1;
         tracing::info!(
@@ -653,6 +646,34 @@ impl Actor {
             leases_expired: self.totals.leases_expired,
             policies_refused: self.totals.policies_refused,
             streams,
+        }
+    }
+}
+
+/// Says hello for one incarnation on this actor's own key and checks the learner's answer;
+/// `false` if shut down meanwhile.
+async fn greet(
+    links: &Links,
+    a: &ActorSettings,
+    id: u32,
+    incarnation: u64,
+    shutdown: &mut watch::Receiver<bool>,
+) -> Result<bool, ActorError> {
+    let hello = Hello {
+        protocol_version: PROTOCOL_VERSION,
+        run: a.keys.run().to_owned(),
+        role: Role::Actor,
+        id,
+        incarnation,
+        obs_dim: AUV_OBS_DIM as u32,
+        act_dim: AUV_ACT_DIM as u32,
+        config_hash: a.config_hash,
+    };
+    match handshake::greet(&links.session, &a.keys.hello(Role::Actor, id), &hello, shutdown).await? {
+        None => Ok(false),
+        Some(theirs) => {
+            theirs?;
+            Ok(true)
         }
     }
 }

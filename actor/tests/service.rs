@@ -41,7 +41,7 @@ async fn stand_in(keys: &RunKeys) -> (transport::Session, String) {
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let config = TransportConfig { listen: vec![endpoint.clone()], ..Default::default() };
     let learner = transport::open(&config).await.unwrap();
-    let hellos = Server::declare(&learner, keys.hello(), 8).await.unwrap();
+    let hellos = Server::declare(&learner, keys.hellos(), 8).await.unwrap();
     let ours = Hello {
         protocol_version: PROTOCOL_VERSION,
         run: keys.run().to_owned(),

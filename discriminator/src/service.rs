@@ -88,7 +88,7 @@ pub async fn run(s: DiscriminatorSettings, mut shutdown: watch::Receiver<bool>) 
         act_dim: ad as u32,
         config_hash: s.config_hash,
     };
-    match handshake::greet(&session, &keys.hello(), &hello, &mut shutdown).await? {
+    match handshake::greet(&session, &keys.hello(Role::Discriminator, 0), &hello, &mut shutdown).await? {
         None => return Ok(()),
         Some(theirs) => drop(theirs?),
     }

@@ -69,13 +69,17 @@ pub struct Answered {
     pub verdict: Result<(), Refused>,
 }
 
-/// The learner's side: answers one hello query with `ours` (always, so that the peer can name
-/// the difference).
-pub async fn answer(query: Query, ours: &Hello) -> Result<Answered, TransportError> {
-    let theirs = transport::query_payload::<Hello>(&query, 4096);
-    transport::reply(query, ours).await?;
-    Ok(match theirs {
+/// The learner's side: judges one hello query against `ours`. It is answered with
+/// [`answer`] once the verdict is recorded (a joining process acts as soon as it is answered).
+pub fn judge(query: &Query, ours: &Hello) -> Answered {
+    match transport::query_payload::<Hello>(query, 4096) {
         Ok(h) => Answered { verdict: ours.check(&h).map_err(Refused::Rejected), theirs: Some(h) },
         Err(e) => Answered { theirs: None, verdict: Err(Refused::Undecodable(e)) },
-    })
+    }
+}
+
+/// Answers a hello query with `ours`, whatever the verdict, so that the peer can name the
+/// difference.
+pub async fn answer(query: Query, ours: &Hello) -> Result<(), TransportError> {
+    transport::reply(query, ours).await
 }

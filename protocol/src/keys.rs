@@ -8,7 +8,7 @@
 //! | `mag/<run>/ledger/<actor>` | that actor's ledger: what it says it published |
 //! | `mag/<run>/policy` | policy updates broadcast by the learner |
 //! | `mag/<run>/policy/latest` | queryable: the learner's current policy |
-//! | `mag/<run>/hello` | queryable: the learner answers a joining actor's hello with its own |
+//! | `mag/<run>/hello/<role>/<id>` | queryable (the learner's, on `hello/**`): it answers a joining process's hello with its own; a hello names the key it is sent on |
 //! | `mag/<run>/disc/score` | queryable: the discriminator scores a batch of steps |
 //! | `mag/<run>/metrics/<role>/<id>` | metrics as JSON, one key per process (the learner has two: `learner/0` its ingest and books, `learner/1` its training) |
 //! | `mag/<run>/member/<role>/<id>/<incarnation>` | liveliness token of a process |
@@ -97,9 +97,15 @@ impl RunKeys {
         format!("{}/credit/{actor}", self.prefix)
     }
 
-    /// The learner's hello queryable: a joining actor sends its `Hello` and gets the learner's.
-    pub fn hello(&self) -> String {
-        format!("{}/hello", self.prefix)
+    /// Where a joining process of `role` and `id` sends its `Hello` and gets the learner's: a
+    /// key per identity, so that a secure router lets each send only its own.
+    pub fn hello(&self, role: Role, id: u32) -> String {
+        format!("{}/hello/{role}/{id}", self.prefix)
+    }
+
+    /// The learner's hello queryable: every joining process's key.
+    pub fn hellos(&self) -> String {
+        format!("{}/hello/**", self.prefix)
     }
 
     /// Ledgers of one actor (what it says it published).

@@ -91,6 +91,12 @@ impl RunDir {
         self.root.join("accounting.json")
     }
 
+    /// The actor incarnations whose hello the learner accepted or refused (a restarted learner
+    /// reads its predecessor's: actors do not greet again).
+    pub fn admissions(&self) -> PathBuf {
+        self.root.join("admissions.json")
+    }
+
     pub fn actors(&self) -> PathBuf {
         self.root.join("actors")
     }

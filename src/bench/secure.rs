@@ -8,7 +8,7 @@ use std::process::Command;
 use std::time::Duration;
 
 use mag_protocol::keys::RunKeys;
-use mag_protocol::secure::{Principal, SecureDir};
+use mag_protocol::secure::{Principal, RunCerts};
 use mag_protocol::transport::{self, Mode, Secure, TransportConfig};
 
 use mag_protocol::stats::median;
@@ -21,7 +21,7 @@ pub fn run(steps: u64, repeats: usize, out: &Path) -> anyhow::Result<()> {
     anyhow::ensure!(steps >= 4096, "--steps must be at least 4096");
     let _ = std::fs::remove_dir_all(out);
     std::fs::create_dir_all(out)?;
-    let certs = crate::certs::make(&out.join("certs"), &[], false)?;
+    let certs = crate::certs::make(&out.join("certs"), &[], None, false)?;
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build()?;
     println!("bench secure: loopback, 2 cores; {repeats} repeat(s) of each, interleaved");
     let mut t = crate::table::new(&["measure", "plain", "secure", "secure / plain"]);
@@ -55,11 +55,11 @@ pub fn run(steps: u64, repeats: usize, out: &Path) -> anyhow::Result<()> {
 
 /// Latencies (ms) of policy updates from a learner to 8 actors, each a client of one router on
 /// loopback; secure with `certs`.
-async fn latency(certs: Option<&SecureDir>) -> anyhow::Result<Vec<f64>> {
+async fn latency(certs: Option<&RunCerts>) -> anyhow::Result<Vec<f64>> {
     let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
     let scheme = if certs.is_some() { mag_protocol::secure::PROTOCOL } else { "tcp" };
     let endpoint = format!("{scheme}/127.0.0.1:{port}");
-    let as_ = |p: Principal| certs.map(|d| Secure { dir: d.clone(), principal: p });
+    let as_ = |p: Principal| certs.map(|c| Secure { dir: c.of(p), principal: p });
     let router = transport::open(&TransportConfig {
         mode: Some(Mode::Router),
         listen: vec![endpoint.clone()],

@@ -4,6 +4,7 @@ use std::path::PathBuf;
 
 use clap::Args;
 use mag_actor::service::{self, ActorSettings};
+use mag_protocol::secure::{Principal, SecureDir};
 use mag_sim::scene::Scene;
 
 use super::net::{self, NetArgs};
@@ -36,6 +37,11 @@ pub struct ActorArgs {
 pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
     let cfg = RunConfig::load(&a.config)?;
     let scene = Scene::load(&cfg.scene)?;
+    // Its own identity where its folder holds one, else the certificate every actor shares.
+    let principal = match (&a.net.secure, a.id) {
+        (Some(dir), Some(id)) => SecureDir::new(dir).actor(id),
+        _ => Principal::Actor,
+    };
     let settings = ActorSettings {
         scene: scene.auv()?.clone(),
         config_hash: scene.config_hash(),
@@ -45,7 +51,7 @@ pub async fn run(a: ActorArgs) -> anyhow::Result<()> {
         chunk_steps: a.chunk_steps,
         window: a.window,
         report: a.report,
-        transport: a.net.transport(mag_protocol::secure::Principal::Actor)?,
+        transport: a.net.transport(principal)?,
         keys: a.net.keys()?,
     };
     Ok(service::run(settings, net::shutdown_signal()).await?)

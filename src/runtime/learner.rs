@@ -6,6 +6,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Args;
+use mag_learner::service::accounting::Limits;
 use mag_learner::service::{self, LearnerSettings};
 use mag_protocol::run_dir::RunDir;
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
@@ -35,6 +36,17 @@ pub struct LearnerArgs {
     /// Chunks per actor stream granted beyond the last one consumed.
     #[arg(long, default_value_t = 8)]
     pub credit_window: u64,
+    /// Steps one chunk may hold; a longer one is refused (`too_long`). Four times the actors'
+    /// default `--chunk-steps`.
+    #[arg(long, default_value_t = 256)]
+    pub max_chunk_steps: u64,
+    /// Chunk streams (actor incarnation and environment) the books keep; a chunk or ledger that
+    /// would open one more is refused (`too_many_streams`).
+    #[arg(long, default_value_t = 262_144)]
+    pub max_streams: usize,
+    /// Actor incarnations admitted by their hello (and as many refused) at most.
+    #[arg(long, default_value_t = 16_384)]
+    pub max_incarnations: usize,
     /// Consume and book chunks without updating (measures sampling throughput alone).
     #[arg(long)]
     pub sample_only: bool,
@@ -64,7 +76,12 @@ pub async fn run(a: LearnerArgs) -> anyhow::Result<()> {
         dims: (AUV_OBS_DIM, AUV_ACT_DIM),
         expert,
         max_policy_lag: a.max_policy_lag,
-        credit_window: a.credit_window,
+        limits: Limits {
+            credit_window: a.credit_window,
+            chunk_steps: a.max_chunk_steps,
+            streams: a.max_streams,
+        },
+        max_incarnations: a.max_incarnations,
         sample_only: a.sample_only,
         discriminator_timeout: Duration::from_secs(a.discriminator_timeout),
         config_hash: scene.config_hash(),

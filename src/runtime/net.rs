@@ -29,8 +29,10 @@ pub struct NetArgs {
     /// win); `--secure`'s TLS and password settings win over both.
     #[arg(long, env = "ZENOH_CONFIG")]
     pub zenoh_config: Option<PathBuf>,
-    /// A secure run's folder made by `mag certs`: the process joins as a client of the run's
-    /// router over QUIC, TLS 1.3 (`--connect quic/HOST:PORT`) with its role's certificate and password.
+    /// This process's own folder of a secure run (`mag certs --out D` writes `D/learner`,
+    /// `D/actor-0`, ...): it joins as a client of the run's router over QUIC, TLS 1.3 (`--connect
+    /// quic/HOST:PORT`) with its certificate and password. A folder that holds the authority's
+    /// key or another principal's secret is refused.
     #[arg(long, value_name = "DIR")]
     pub secure: Option<PathBuf>,
 }

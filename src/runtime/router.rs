@@ -21,8 +21,9 @@ pub struct RouterArgs {
     /// no flag above is given.
     #[arg(long, env = "ZENOH_CONFIG")]
     pub zenoh_config: Option<std::path::PathBuf>,
-    /// A secure run's folder made by `mag certs`: QUIC (TLS 1.3) only, client certificates of the run's
-    /// authority and passwords required, and the access rules of every role enforced here.
+    /// The router's own folder of a secure run (`mag certs --out D` writes `D/router`): QUIC (TLS
+    /// 1.3) only, client certificates of the run's authority and passwords required, and the
+    /// access rules of every principal its dictionary names enforced here.
     #[arg(long, value_name = "DIR")]
     pub secure: Option<std::path::PathBuf>,
 }

@@ -15,7 +15,7 @@ use mag_learner::service::accounting::BooksReport;
 use mag_learner::trainer::TrainingSummary;
 use mag_protocol::keys::{Role, RunKeys};
 use mag_protocol::run_dir::{self, RunDir};
-use mag_protocol::secure::{Principal, SecureDir};
+use mag_protocol::secure::{Principal, RunCerts};
 use mag_protocol::snapshot::PolicySnapshot;
 use mag_protocol::transport::{self, JsonSubscriber, Mode, Secure, TransportConfig};
 use mag_sim::scene::Scene;
@@ -73,7 +73,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 10.0)]
     pub lease: f64,
     /// A secure run's folder made by `mag certs`: a router on the loopback port enforces the
-    /// access rules, and every process joins it over QUIC (TLS 1.3) with its role's certificate.
+    /// access rules, and every process joins it over QUIC (TLS 1.3) with its own folder of it
+    /// (actor i with `actor-<i>/` where `mag certs --actors` made it, else the shared `actor/`).
     #[arg(long, value_name = "DIR")]
     pub secure: Option<PathBuf>,
 }
@@ -218,8 +219,15 @@ impl Supervisor {
             None => format!("tcp/127.0.0.1:{port}"),
             Some(dir) => {
                 // A missing file is said now, not in every child's log.
-                for p in [Principal::Router, Principal::Learner, Principal::Actor, Principal::Monitor] {
-                    SecureDir::new(dir).settings(p)?;
+                let certs = RunCerts::new(dir);
+                let actors = (0..cfg.actors).map(|i| certs.actor(i));
+                let mut principals = vec![Principal::Router, Principal::Learner, Principal::Monitor];
+                principals.extend(actors);
+                if cfg.algorithm.uses_gail() {
+                    principals.push(Principal::Discriminator);
+                }
+                for p in principals {
+                    certs.of(p).settings(p)?;
                 }
                 format!("quic/127.0.0.1:{port}")
             }
@@ -287,7 +295,9 @@ impl Supervisor {
             cfg.seed,
             self.run_dir.logs().display()
         );
-        let secure = self.secure.as_ref().map_or(String::new(), |d| format!(" --secure {}", d.display()));
+        let secure = self.secure.as_ref().map_or(String::new(), |d| {
+            format!(" --secure {}", RunCerts::new(d).of(Principal::Monitor).path().display())
+        });
         eprintln!(
             "mag train: watch it with `mag monitor --run {run} --connect {e}{secure}` or \
              `python examples/monitor.py --run {run} --connect {e}`",
@@ -305,7 +315,7 @@ impl Supervisor {
             secure: self
                 .secure
                 .as_ref()
-                .map(|d| Secure { dir: SecureDir::new(d), principal: Principal::Monitor }),
+                .map(|d| Secure { dir: RunCerts::new(d).of(Principal::Monitor), principal: Principal::Monitor }),
             ..TransportConfig::default()
         };
         let session = transport::open(&tc).await?;
@@ -502,32 +512,37 @@ impl Procs {
     fn of(a: &TrainArgs, cfg: &RunConfig, run_dir: &RunDir, run_id: &str, endpoint: &str) -> Self {
         let s = |v: &str| v.to_owned();
         let out = a.out.display().to_string();
-        let secure = match &a.secure {
-            Some(dir) => vec![s("--secure"), dir.display().to_string()],
+        // Each process gets its own folder of a secure run's.
+        let certs = a.secure.as_ref().map(RunCerts::new);
+        let secure = |p: Principal| match &certs {
+            Some(c) => vec![s("--secure"), c.of(p).path().display().to_string()],
             None => Vec::new(),
         };
         let config_path = run_dir.config().display().to_string();
-        let common = |extra: &[String]| -> Vec<String> {
+        let common = |p: Principal, extra: &[String]| -> Vec<String> {
             let mut v = vec![s("--run"), s(run_id), s("--config"), config_path.clone()];
             v.extend_from_slice(extra);
-            v.extend_from_slice(&secure);
+            v.extend(secure(p));
             v
         };
         let learner_link = if a.secure.is_some() { s("--connect") } else { s("--listen") };
-        let mut learner_args =
-            common(&[s("--out"), out.clone(), learner_link, s(endpoint), s("--lease"), a.lease.to_string()]);
+        let mut learner_args = common(
+            Principal::Learner,
+            &[s("--out"), out.clone(), learner_link, s(endpoint), s("--lease"), a.lease.to_string()],
+        );
         if a.sample_only {
             learner_args.push(s("--sample-only"));
         }
         let learner = Proc::new("learner", [vec![s("learner")], learner_args].concat(), run_dir);
         let disc = (cfg.algorithm.uses_gail() && !a.sample_only).then(|| {
-            let args = common(&[s("--out"), out.clone(), s("--connect"), s(endpoint)]);
+            let args = common(Principal::Discriminator, &[s("--out"), out.clone(), s("--connect"), s(endpoint)]);
             Proc::new("discriminator", [vec![s("discriminator")], args].concat(), run_dir)
         });
         let actors = (0..cfg.actors)
             .map(|i| {
                 let report = run_dir.actor_report(i).display().to_string();
-                let args = common(&[s("--connect"), s(endpoint), s("--report"), report]);
+                let who = certs.as_ref().map_or(Principal::Actor, |c| c.actor(i));
+                let args = common(who, &[s("--connect"), s(endpoint), s("--report"), report]);
                 Proc::new(
                     &format!("actor-{i}"),
                     [vec![s("actor"), s("--id"), i.to_string()], args].concat(),
@@ -535,9 +550,8 @@ impl Procs {
                 )
             })
             .collect();
-        let router = a.secure.as_ref().map(|dir| {
-            let args =
-                vec![s("router"), s("--listen"), s(endpoint), s("--secure"), dir.display().to_string()];
+        let router = certs.is_some().then(|| {
+            let args = [vec![s("router"), s("--listen"), s(endpoint)], secure(Principal::Router)].concat();
             Proc::new("router", args, run_dir)
         });
         Self { learner, disc, actors, router }

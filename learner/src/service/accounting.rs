@@ -36,10 +36,21 @@ impl Counts {
         }
     }
 
+    /// Adds `o`; totals saturate rather than wrap (a stream's own positions are checked, see
+    /// [`Accounting::admit`]).
     pub fn add(&mut self, o: Counts) {
-        self.chunks += o.chunks;
-        self.steps += o.steps;
-        self.episodes += o.episodes;
+        self.chunks = self.chunks.saturating_add(o.chunks);
+        self.steps = self.steps.saturating_add(o.steps);
+        self.episodes = self.episodes.saturating_add(o.episodes);
+    }
+
+    /// `self + o`, or `None` where a field would overflow.
+    fn checked_add(self, o: Counts) -> Option<Counts> {
+        Some(Counts {
+            chunks: self.chunks.checked_add(o.chunks)?,
+            steps: self.steps.checked_add(o.steps)?,
+            episodes: self.episodes.checked_add(o.episodes)?,
+        })
     }
 
     fn of_tally(t: &StreamTally) -> Self {
@@ -87,7 +98,7 @@ pub enum Verdict {
 }
 
 /// One stream as the books know it.
-#[derive(Debug, Clone, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Stream {
     /// Where the next chunk starts (seq, steps, episodes); `None` until a chunk is seen.
     next: Option<Counts>,
@@ -129,6 +140,12 @@ pub struct Accounting {
     /// every later real chunk a duplicate.
     #[serde(default)]
     pub foreign: BTreeMap<String, Counts>,
+    /// Ledgers and ledger entries not taken, by reason: put on another actor's key (`key`), of
+    /// an actor incarnation that made no hello (`no_hello`), of another run (`run`), not
+    /// decodable (`undecodable`), or entries that cannot be true (`implausible`) or would open
+    /// one stream more than the books keep (`too_many_streams`).
+    #[serde(default)]
+    pub ledgers_refused: BTreeMap<String, u64>,
     pub streams: usize,
     /// Streams whose actor sent its last ledger (it left cleanly).
     pub streams_ended: usize,
@@ -144,10 +161,8 @@ pub struct Accounting {
     expired_incarnations: HashSet<(u32, u64)>,
     #[serde(skip)]
     resumed: bool,
-    /// How many chunks beyond a stream's next one an actor may send: the credit window, and
-    /// [`SEQ_SLACK`] more.
     #[serde(skip)]
-    reach: u64,
+    limits: Limits,
     #[serde(skip)]
     closed: bool,
 }
@@ -182,11 +197,28 @@ mod actor_keys {
 /// for credit in vain, which the learner sees unless every such chunk is lost in transit.
 pub const SEQ_SLACK: u64 = 16;
 
+/// What the books believe of a chunk's header, and how much they keep.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Chunks per stream granted beyond the last one consumed (the credit window). Default 8.
+    pub credit_window: u64,
+    /// Steps one chunk may hold. Default 256, four times the actors' default chunk length.
+    pub chunk_steps: u64,
+    /// Streams (actor, incarnation, environment) the books keep. Default 262 144: 4096 actor
+    /// incarnations of 64 environments.
+    pub streams: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self { credit_window: 8, chunk_steps: 256, streams: 262_144 }
+    }
+}
+
 impl Accounting {
-    /// Books of a learner that resumed from a checkpoint (`resumed`) or started fresh, granting
-    /// `credit_window` chunks per stream beyond the last one consumed.
-    pub fn new(resumed: bool, credit_window: u64) -> Self {
-        Self { resumed, reach: credit_window + SEQ_SLACK, ..Self::default() }
+    /// Books of a learner that resumed from a checkpoint (`resumed`) or started fresh.
+    pub fn new(resumed: bool, limits: Limits) -> Self {
+        Self { resumed, limits, ..Self::default() }
     }
 
     /// Books a chunk that cannot be the actor's own it names, by reason.
@@ -207,7 +239,8 @@ impl Accounting {
 
     /// Books a decoded chunk and says what to do with it. `problem` is the reason it failed
     /// validation, if it did; `stale` whether its policy is too old; `stopped` whether training
-    /// has ended.
+    /// has ended. A chunk whose header its stream shows cannot be true is foreign (see
+    /// [`Accounting::continuation`]).
     pub fn admit(
         &mut self,
         c: &TrajectoryChunk,
@@ -217,15 +250,16 @@ impl Accounting {
     ) -> Verdict {
         let counts = Counts::of(c);
         let at = Counts { chunks: c.seq, steps: c.first_step, episodes: c.first_episode };
-        let reach = self.reach;
-        let stream = self.positions.entry((c.actor, c.incarnation, c.env)).or_default();
-        let beyond = stream.next.is_some_and(|next| c.seq >= next.chunks + reach)
-            && stream.tally.is_none_or(|t| c.seq >= t.chunks);
-        if beyond {
-            self.foreign("beyond_window", counts);
-            return Verdict::Foreign("beyond_window".into());
-        }
-        let missed = match stream.next {
+        let key = (c.actor, c.incarnation, c.env);
+        let known = self.positions.get(&key).copied();
+        let after = match self.continuation(at, counts, known.as_ref()) {
+            Ok(after) => after,
+            Err(reason) => {
+                self.foreign(reason, counts);
+                return Verdict::Foreign(reason.into());
+            }
+        };
+        let missed = match known.and_then(|s| s.next) {
             Some(next) if c.seq < next.chunks => {
                 self.duplicates.add(counts);
                 return Verdict::Duplicate;
@@ -233,9 +267,7 @@ impl Accounting {
             Some(next) => Some(at.beyond(next)),
             None => None,
         };
-        let mut after = at;
-        after.add(counts);
-        let first = stream.next.replace(after).is_none();
+        let first = self.positions.entry(key).or_default().next.replace(after).is_none();
         match missed {
             Some(gap) => self.lost.add(gap),
             None if self.resumed => self.before_start.add(at),
@@ -271,17 +303,86 @@ impl Accounting {
         }
     }
 
+    /// Where a chunk that starts `at` (seq, step, episode) and holds `counts` leaves its stream
+    /// (`known`), or why it cannot be the actor's own there: more steps than a chunk may hold
+    /// (`too_long`); counts past `u64::MAX` (`overflow`); one stream more than the books keep
+    /// (`too_many_streams`); numbered beyond what its credit window and its ledger let the actor
+    /// have sent (`beyond_window`); or not continuing its stream (`discontinuous`): the next
+    /// chunk starts where the last one ended, and a gap of n chunks holds at most n chunks'
+    /// steps and no more episodes than steps.
+    fn continuation(&self, at: Counts, counts: Counts, known: Option<&Stream>) -> Result<Counts, &'static str> {
+        let most = self.limits.chunk_steps;
+        if counts.steps > most {
+            return Err("too_long");
+        }
+        let after = at.checked_add(counts).ok_or("overflow")?;
+        let next = match known {
+            None if self.positions.len() >= self.limits.streams => return Err("too_many_streams"),
+            Some(s) => s.next,
+            None => None,
+        };
+        let Some(next) = next else {
+            // First seen mid-way: what came before is at most that many full chunks.
+            let fits = at.steps <= at.chunks.saturating_mul(most) && at.episodes <= at.steps;
+            return if fits { Ok(after) } else { Err("discontinuous") };
+        };
+        let tally = known.and_then(|s| s.tally);
+        if at.chunks >= next.chunks.saturating_add(self.reach()) && tally.is_none_or(|t| at.chunks >= t.chunks) {
+            return Err("beyond_window");
+        }
+        if at.chunks < next.chunks {
+            return Ok(after);
+        }
+        let gap = at.chunks - next.chunks;
+        let fits = if gap == 0 {
+            at.steps == next.steps && at.episodes == next.episodes
+        } else {
+            at.steps >= next.steps
+                && at.episodes >= next.episodes
+                && at.steps - next.steps <= gap.saturating_mul(most)
+                && at.episodes - next.episodes <= at.steps - next.steps
+        };
+        if fits { Ok(after) } else { Err("discontinuous") }
+    }
+
+    /// How many chunks beyond a stream's next one an actor may send: the credit window, and
+    /// [`SEQ_SLACK`] more.
+    fn reach(&self) -> u64 {
+        self.limits.credit_window.saturating_add(SEQ_SLACK)
+    }
+
     /// Notes an actor's ledger. Ledgers travel apart from chunks and may be reordered: the one
-    /// with the most chunks per stream stands, and a last one stays last.
+    /// with the most chunks per stream stands, and a last one stays last. An entry that cannot
+    /// be true (more steps than its chunks may hold, more episodes than steps) or that would
+    /// open one stream more than the books keep is refused, counted in `ledgers_refused`.
     pub fn ledger(&mut self, l: &Ledger) {
         for t in &l.streams {
-            let stream = self.positions.entry((l.actor, l.incarnation, t.env)).or_default();
             let tally = Counts::of_tally(t);
+            let key = (l.actor, l.incarnation, t.env);
+            let reason = if tally.steps > tally.chunks.saturating_mul(self.limits.chunk_steps)
+                || tally.episodes > tally.steps
+            {
+                Some("implausible")
+            } else if !self.positions.contains_key(&key) && self.positions.len() >= self.limits.streams {
+                Some("too_many_streams")
+            } else {
+                None
+            };
+            if let Some(reason) = reason {
+                self.refuse_ledger(reason);
+                continue;
+            }
+            let stream = self.positions.entry(key).or_default();
             if stream.tally.is_none_or(|old| tally.chunks >= old.chunks) {
                 stream.tally = Some(tally);
             }
             stream.last |= l.last;
         }
+    }
+
+    /// Counts a ledger (or one entry of it) not taken, by reason.
+    pub fn refuse_ledger(&mut self, reason: &str) {
+        *self.ledgers_refused.entry(reason.to_owned()).or_default() += 1;
     }
 
     /// Drops an actor incarnation whose lease expired: what it sends from now on is booked as
@@ -372,6 +473,10 @@ mod tests {
 
     use super::*;
 
+    fn limits() -> Limits {
+        Limits { credit_window: 4, chunk_steps: 16, streams: 8 }
+    }
+
     fn ledger(env: u32, chunks: u64, steps: u64, episodes: u64, last: bool) -> Ledger {
         Ledger {
             run: "r".into(),
@@ -411,7 +516,7 @@ mod tests {
 
     #[test]
     fn gaps_stale_invalid_and_duplicates_are_booked_and_the_books_balance() {
-        let mut a = Accounting::new(false, 4);
+        let mut a = Accounting::new(false, limits());
         assert_eq!(a.admit(&chunk(0, 0, 0, None), None, false, false), Verdict::Consume);
         assert_eq!(a.admit(&chunk(1, 4, 0, Some(2)), None, true, false), Verdict::Stale);
         // Chunks 2 and 3 (8 steps, one episode) never arrive.
@@ -430,7 +535,7 @@ mod tests {
 
     #[test]
     fn losses_at_a_streams_head_and_tail_are_booked_from_the_actors_ledger() {
-        let mut a = Accounting::new(false, 4);
+        let mut a = Accounting::new(false, limits());
         // Chunk 0 (4 steps) is lost; 1 and 2 arrive; the actor's last ledger says 5 chunks,
         // 20 steps, 1 episode: chunks 3 and 4 were lost at the tail.
         a.admit(&chunk(1, 4, 0, None), None, false, false);
@@ -453,7 +558,7 @@ mod tests {
 
     #[test]
     fn a_stream_the_actor_says_it_did_not_publish_unbalances_the_books() {
-        let mut a = Accounting::new(false, 4);
+        let mut a = Accounting::new(false, limits());
         a.admit(&chunk(0, 0, 0, None), None, false, false);
         a.admit(&chunk(1, 4, 0, None), None, false, false);
         // The actor says one chunk of 4 steps: the books hold one more than it published.
@@ -462,7 +567,7 @@ mod tests {
         assert_eq!(a.disagreeing_streams, 1);
         assert!(!a.balanced());
         // Equal chunk counts with other step counts disagree too.
-        let mut b = Accounting::new(false, 4);
+        let mut b = Accounting::new(false, limits());
         b.admit(&chunk(0, 0, 0, None), None, false, false);
         b.ledger(&ledger(0, 1, 5, 0, true));
         b.close();
@@ -471,7 +576,7 @@ mod tests {
 
     #[test]
     fn a_resumed_learner_books_a_streams_earlier_chunks_as_its_predecessors() {
-        let mut a = Accounting::new(true, 4);
+        let mut a = Accounting::new(true, limits());
         a.admit(&chunk(3, 12, 1, None), None, false, false);
         a.ledger(&ledger(0, 4, 16, 1, true));
         a.close();
@@ -482,7 +587,7 @@ mod tests {
 
     #[test]
     fn an_expired_incarnation_is_booked_apart_and_not_waited_for() {
-        let mut a = Accounting::new(false, 4);
+        let mut a = Accounting::new(false, limits());
         a.admit(&chunk(0, 0, 0, None), None, false, false);
         assert!(a.expire(1, 7) && !a.expire(1, 7));
         assert_eq!(a.admit(&chunk(1, 4, 0, Some(1)), None, false, false), Verdict::Expired);
@@ -496,7 +601,7 @@ mod tests {
 
     #[test]
     fn a_chunk_far_beyond_its_streams_credit_window_does_not_poison_the_stream() {
-        let mut a = Accounting::new(false, 4);
+        let mut a = Accounting::new(false, limits());
         a.admit(&chunk(0, 0, 0, None), None, false, false);
         // A forged chunk numbered a million: were it the stream's position, every later real
         // chunk would be booked as a duplicate and get no credit.
@@ -513,5 +618,49 @@ mod tests {
         assert_eq!(a.foreign["beyond_window"], Counts { chunks: 1, steps: 4, episodes: 0 });
         assert_eq!(a.duplicates, Counts::default());
         assert!(a.balanced(), "{a:?}");
+    }
+
+    #[test]
+    fn headers_that_cannot_be_their_streams_are_foreign_by_reason_and_the_stream_goes_on() {
+        let mut a = Accounting::new(false, limits());
+        assert_eq!(a.admit(&chunk(0, 0, 0, None), None, false, false), Verdict::Consume);
+        let foreign = |r: &str| Verdict::Foreign(r.into());
+        // Counters at the top of u64: honest streams never get there, and the sums would wrap.
+        let top = TrajectoryChunk { seq: u64::MAX, first_step: u64::MAX, ..chunk(0, 0, 0, None) };
+        assert_eq!(a.admit(&top, None, false, false), foreign("overflow"));
+        let long = TrajectoryChunk { env: 1, ..chunk(0, 0, 0, None) };
+        let long = TrajectoryChunk { rewards: Floats(vec![0.0; 17]), ..long };
+        assert_eq!(a.admit(&long, None, false, false), foreign("too_long"));
+        // The next chunk starts where the last one ended; a gap holds at most its chunks' steps.
+        assert_eq!(a.admit(&chunk(1, 5, 0, None), None, false, false), foreign("discontinuous"));
+        assert_eq!(a.admit(&chunk(1, 4, 1, None), None, false, false), foreign("discontinuous"));
+        assert_eq!(a.admit(&chunk(2, 4 + 33, 0, None), None, false, false), foreign("discontinuous"));
+        assert_eq!(a.admit(&chunk(2, 3, 0, None), None, false, false), foreign("discontinuous"));
+        // A stream first seen mid-way cannot have more steps before it than full chunks hold.
+        let mid = TrajectoryChunk { env: 2, ..chunk(2, 33, 0, None) };
+        assert_eq!(a.admit(&mid, None, false, false), foreign("discontinuous"));
+        assert_eq!(a.admit(&chunk(1, 4, 0, None), None, false, false), Verdict::Consume);
+        a.ledger(&ledger(0, 2, 8, 0, true));
+        a.close();
+        assert_eq!(a.foreign.values().map(|c| c.chunks).sum::<u64>(), 7, "{:?}", a.foreign);
+        assert_eq!((a.duplicates, a.lost), (Counts::default(), Counts::default()));
+        assert!(a.balanced(), "{a:?}");
+    }
+
+    #[test]
+    fn the_books_keep_no_more_streams_than_their_limit_and_refuse_ledgers_that_cannot_be_true() {
+        let mut a = Accounting::new(false, limits());
+        for env in 0..10 {
+            let verdict = a.admit(&TrajectoryChunk { env, ..chunk(0, 0, 0, None) }, None, false, false);
+            let expected = if env < 8 { Verdict::Consume } else { Verdict::Foreign("too_many_streams".into()) };
+            assert_eq!(verdict, expected, "stream {env}");
+        }
+        a.ledger(&ledger(9, 1, 4, 0, true));
+        a.ledger(&ledger(0, 1, 17, 0, false));
+        a.ledger(&ledger(0, 1, 4, 5, false));
+        assert_eq!(a.ledgers_refused["too_many_streams"], 1);
+        assert_eq!(a.ledgers_refused["implausible"], 2);
+        assert_eq!(a.positions.len(), 8);
+        assert_eq!(a.foreign["too_many_streams"].chunks, 2);
     }
 }

@@ -35,9 +35,9 @@ use mag_protocol::transport::{
 use serde::Serialize;
 use tokio::sync::{mpsc, watch};
 
-use self::accounting::{Accounting, BooksReport, Counts, Verdict};
+use self::accounting::{Accounting, BooksReport, Counts, Limits, Verdict};
 use self::leases::Leases;
-use self::members::{Live, Refusals, live_actors, live_members};
+use self::members::{Admissions, Live, SharedAdmissions, Standing, live_actors, live_members};
 pub use self::remote::RemoteRewarder;
 use self::training::{TrainCtx, TrainerThread};
 use crate::trainer::{MetricsFileError, Trainer, TrainerConfig, TrainerError};
@@ -54,8 +54,10 @@ pub struct LearnerSettings {
     pub expert: Option<ExpertSet>,
     /// Samples from a policy more than this many versions old are dropped as stale.
     pub max_policy_lag: u64,
-    /// Chunks per actor stream granted beyond the last one consumed.
-    pub credit_window: u64,
+    /// The credit window, and what the books believe and keep.
+    pub limits: Limits,
+    /// Actor incarnations admitted (and refused) at most, each by its hello.
+    pub max_incarnations: usize,
     /// Book what arrives without training (measures sampling alone).
     pub sample_only: bool,
     /// How long one score query waits for the discriminator before warning again.
@@ -141,6 +143,10 @@ struct Ingest {
     dims: (usize, usize),
     max_policy_lag: u64,
     credit_window: u64,
+    /// The newest policy version a chunk may carry beyond the learner's own: a resumed
+    /// learner's predecessor may have broadcast up to a checkpoint interval past its last
+    /// checkpoint.
+    predecessor_reach: u64,
     lease: Duration,
     session: Session,
     _token: transport::LivelinessToken,
@@ -152,7 +158,7 @@ struct Ingest {
     books: Accounting,
     leases: Leases,
     policy: watch::Receiver<PolicyUpdate>,
-    refused: Refusals,
+    admissions: SharedAdmissions,
     live: Live,
     /// Chunks for the trainer's thread; dropped at the end.
     chunks: Option<mpsc::Sender<TrajectoryChunk>>,
@@ -189,6 +195,7 @@ impl Ingest {
             first.snapshot.version,
             trainer.env_steps()
         );
+        let first_version = first.snapshot.version;
         let (policy_tx, policy) = watch::channel(first);
         members::serve_policy(&session, &keys, policy.clone()).await?;
         let ours = Hello {
@@ -201,7 +208,9 @@ impl Ingest {
             act_dim: ad as u32,
             config_hash: s.config_hash,
         };
-        let refused = members::answer_hellos(&session, &keys, ours).await?;
+        let admissions = Admissions::load(s.run_dir.admissions(), s.max_incarnations)?;
+        let admissions = std::sync::Arc::new(std::sync::Mutex::new(admissions));
+        members::answer_hellos(&session, &keys, ours, admissions.clone()).await?;
         let live = members::watch_members(&session, &keys).await?;
 
         let (chunk_tx, chunk_rx) = mpsc::channel::<TrajectoryChunk>(32);
@@ -232,18 +241,23 @@ impl Ingest {
             control: Publisher::declare(&session, keys.control()).await?,
             metrics: JsonPublisher::declare(&session, keys.metrics(Role::Learner, 0)).await?,
             credit_pubs: HashMap::new(),
-            books: Accounting::new(resumed.is_some(), s.credit_window),
+            books: Accounting::new(resumed.is_some(), s.limits),
+            predecessor_reach: if resumed.is_some() {
+                first_version.saturating_add(s.trainer.checkpoint_interval())
+            } else {
+                0
+            },
             leases: Leases::new(s.lease),
             keys,
             run_dir: s.run_dir,
             dims: s.dims,
             max_policy_lag: s.max_policy_lag,
-            credit_window: s.credit_window,
+            credit_window: s.limits.credit_window,
             lease: s.lease,
             session,
             _token: token,
             policy,
-            refused,
+            admissions,
             live,
             chunks: Some(chunk_tx),
             trainer_done,
@@ -330,9 +344,25 @@ impl Ingest {
             self.books.foreign("key", Counts::of(&c));
             return Ok(());
         }
-        let problem = self.problem(&c);
         let current = self.policy.borrow().snapshot.version;
-        let stale = c.policy_version + self.max_policy_lag < current;
+        let standing = self.admissions.lock().expect("admissions lock").standing(c.actor, c.incarnation);
+        let refusal = match standing {
+            Standing::Unknown => Some("no_hello"),
+            Standing::Refused => Some("refused"),
+            // Not a version this learner (or its predecessor) can have issued: taken, it would
+            // lift the learner's own past it.
+            Standing::Admitted if c.policy_version > current.max(self.predecessor_reach) => {
+                Some("policy_ahead")
+            }
+            Standing::Admitted => None,
+        };
+        if let Some(reason) = refusal {
+            warn_foreign(&mut self.foreign_warned, &r.key, &c, reason);
+            self.books.foreign(reason, Counts::of(&c));
+            return Ok(());
+        }
+        let problem = self.problem(&c);
+        let stale = c.policy_version.saturating_add(self.max_policy_lag) < current;
         let verdict = self.books.admit(&c, problem.as_deref(), stale, self.phase.stopped());
         if let Verdict::Foreign(reason) = &verdict {
             warn_foreign(&mut self.foreign_warned, &r.key, &c, reason);
@@ -352,14 +382,12 @@ impl Ingest {
         Ok(())
     }
 
-    /// Why a chunk cannot be trained on, if it cannot: of another run, of a refused actor, or
+    /// Why a chunk of an admitted actor cannot be trained on, if it cannot: of another run, or
     /// not of this run's shapes.
     fn problem(&self, c: &TrajectoryChunk) -> Option<String> {
         let (od, ad) = self.dims;
         if c.run != self.keys.run() {
             Some("run".to_owned())
-        } else if self.refused.lock().expect("refusals lock").contains(&(c.actor, c.incarnation)) {
-            Some("refused".to_owned())
         } else {
             let memory = self.policy.borrow().snapshot.memory_size();
             c.validate(od as u32, ad as u32, memory).err().map(|e| e.reason().to_owned())
@@ -392,15 +420,29 @@ impl Ingest {
         }
     }
 
-    /// Books an actor's ledger, which also renews its lease.
+    /// Books an actor's ledger, which also renews its lease: one on its own key, of this run,
+    /// of an admitted incarnation; any other is counted by reason in `ledgers_refused`.
     fn on_ledger(&mut self, r: transport::Received<Ledger>) {
-        match r.message {
-            Ok(l) if l.run == self.keys.run() => {
+        let l = match r.message {
+            Ok(l) => l,
+            Err(_) => return self.books.refuse_ledger("undecodable"),
+        };
+        let standing = || self.admissions.lock().expect("admissions lock").standing(l.actor, l.incarnation);
+        let refusal = if r.key != self.keys.ledger(l.actor) {
+            Some("key")
+        } else if l.run != self.keys.run() {
+            Some("run")
+        } else if standing() != Standing::Admitted {
+            Some("no_hello")
+        } else {
+            None
+        };
+        match refusal {
+            Some(reason) => self.books.refuse_ledger(reason),
+            None => {
                 self.leases.heard(l.actor, l.incarnation, &self.books);
                 self.books.ledger(&l);
             }
-            Ok(l) => tracing::warn!("ledger of another run '{}' on our key; ignored", l.run),
-            Err(e) => tracing::warn!("undecodable ledger: {e}"),
         }
     }
 
@@ -454,7 +496,8 @@ impl Ingest {
 /// Says once per key and reason that chunks which cannot be their actor's own arrive there (the
 /// books count every one).
 fn warn_foreign(warned: &mut HashSet<(String, String)>, key: &str, c: &TrajectoryChunk, reason: &str) {
-    if warned.insert((key.to_owned(), reason.to_owned())) {
+    // Keys are the sender's choice: past a few hundred, a flood is not logged further.
+    if warned.len() < 256 && warned.insert((key.to_owned(), reason.to_owned())) {
         tracing::warn!(
             "a chunk on {key} naming actor {} ({:016x}) stream {} seq {} is not its own ({reason}); \
              dropped, and counted under accounting.foreign",

@@ -60,7 +60,7 @@ pub struct TrainerConfig {
 
 impl TrainerConfig {
     /// Updates between checkpoints.
-    fn checkpoint_interval(&self) -> u64 {
+    pub fn checkpoint_interval(&self) -> u64 {
         let every = self.checkpoint_every.max(1);
         match self.method {
             Method::Ppo { .. } => every,
