@@ -6,7 +6,7 @@
 use std::path::Path;
 
 use mag_actor::service::ActorReport;
-use mag_learner::service::accounting::{Accounting, Counts};
+use mag_protocol::books::{Accounting, Counts};
 use serde::{Deserialize, Serialize};
 
 /// What `mag train` compared.

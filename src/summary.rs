@@ -1,8 +1,8 @@
 //! A run's `summary.json`, the one file that says what a run did: written by `mag learn` and
 //! `mag train`, read by the experiment's report, `mag bench runtime` and the tests.
 
-use mag_learner::service::accounting::BooksReport;
 use mag_learner::trainer::TrainingSummary;
+use mag_protocol::books::BooksReport;
 use mag_protocol::stats::Spread;
 use mag_sim::eval::EvalReport;
 use serde::{Deserialize, Serialize};
@@ -106,7 +106,7 @@ pub struct ExpertSummary {
 
 #[cfg(test)]
 mod tests {
-    use mag_learner::service::accounting::{Accounting, BooksReport, Counts, Limits};
+    use mag_protocol::books::{Accounting, BooksReport, Counts, Limits};
 
     use super::*;
 

@@ -10,8 +10,8 @@ use std::time::{Duration, Instant};
 
 use mag::summary::{RunSummary, RuntimeReport};
 use mag_actor::service::ActorReport;
-use mag_learner::service::accounting::{Accounting, BooksReport, Counts};
 use mag_learner::trainer::TrainingSummary;
+use mag_protocol::books::{Accounting, BooksReport, Counts};
 use mag_sim::eval::EvalReport;
 use serde::de::DeserializeOwned;
 
@@ -544,12 +544,107 @@ fn python_and_mag_monitor_clients_see_every_process_and_leave_when_the_run_ends(
     }
 }
 
+/// Joins run `run` on the loopback port of a `mag train` as a hostile actor would: its session,
+/// the run's keys, and a subscriber of the learner's ingest metrics (the books as it keeps them).
+async fn intruder(
+    run: &str,
+    port: u16,
+) -> (mag_protocol::transport::Session, mag_protocol::keys::RunKeys, mag_protocol::transport::JsonSubscriber)
+{
+    use mag_protocol::transport::{self, TransportConfig};
+    let tc = TransportConfig { connect: vec![format!("tcp/127.0.0.1:{port}")], ..TransportConfig::default() };
+    let session = transport::open(&tc).await.unwrap();
+    let keys = mag_protocol::keys::RunKeys::new(run).unwrap();
+    let books = books_of(&session, &keys).await;
+    (session, keys, books)
+}
+
+/// A subscriber of the learner's ingest metrics.
+async fn books_of(
+    session: &mag_protocol::transport::Session,
+    keys: &mag_protocol::keys::RunKeys,
+) -> mag_protocol::transport::JsonSubscriber {
+    let metrics = keys.metrics(mag_protocol::keys::Role::Learner, 0);
+    mag_protocol::transport::JsonSubscriber::declare(session, metrics, 64).await.unwrap()
+}
+
+/// Says hello to the learner as actor `id` of scene 1, incarnation `incarnation` (admitted).
+async fn greet_as(
+    session: &mag_protocol::transport::Session,
+    keys: &mag_protocol::keys::RunKeys,
+    id: u32,
+    incarnation: u64,
+) {
+    use mag_protocol::keys::Role;
+    let hello = mag_protocol::message::Hello {
+        protocol_version: mag_protocol::codec::PROTOCOL_VERSION,
+        run: keys.run().to_owned(),
+        role: Role::Actor,
+        id,
+        incarnation,
+        obs_dim: 23,
+        act_dim: 2,
+        config_hash: mag_sim::scene::Scene::load("scene1").unwrap().config_hash(),
+    };
+    let (_, mut never) = tokio::sync::watch::channel(false);
+    let answer =
+        mag_protocol::handshake::greet(session, &keys.hello(Role::Actor, id), &hello, &mut never).await;
+    answer.unwrap().unwrap().unwrap();
+}
+
+/// A valid one-step chunk of scene 1's shapes: actor 77, incarnation 1, stream 0, seq 0.
+fn one_step_chunk(run: &str) -> mag_protocol::message::TrajectoryChunk {
+    use mag_protocol::floats::Floats;
+    mag_protocol::message::TrajectoryChunk {
+        run: run.into(),
+        actor: 77,
+        incarnation: 1,
+        env: 0,
+        seq: 0,
+        first_step: 0,
+        first_episode: 0,
+        policy_version: 0,
+        obs_dim: 23,
+        act_dim: 2,
+        obs: Floats(vec![0.0; 23]),
+        actions: Floats(vec![0.0; 2]),
+        log_probs: Floats(vec![0.0]),
+        rewards: Floats(vec![0.0]),
+        flags: vec![0],
+        final_obs: Floats(vec![]),
+        next_obs: Floats(vec![0.0; 23]),
+        memory: Floats::default(),
+    }
+}
+
+/// Waits until the learner's books, as its ingest metrics carry them, satisfy `done`; returns
+/// them and the size of the metrics document.
+async fn books_until(
+    books: &mag_protocol::transport::JsonSubscriber,
+    what: &str,
+    done: impl Fn(&Accounting) -> bool,
+) -> (Accounting, usize) {
+    let t = Instant::now();
+    loop {
+        assert!(t.elapsed() < Duration::from_secs(60), "the learner never booked {what}");
+        let (_, doc) = tokio::time::timeout(Duration::from_secs(30), books.recv()).await.unwrap().unwrap();
+        let Ok(doc) = doc else { continue };
+        let a: Accounting = serde_json::from_value(doc["accounting"].clone()).unwrap();
+        if done(&a) {
+            return (a, doc.to_string().len());
+        }
+    }
+}
+
+fn chunks_of(m: &BTreeMap<String, Counts>, reason: &str) -> u64 {
+    m.get(reason).map_or(0, |c| c.chunks)
+}
+
 #[test]
 fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_or_discriminator_of_another_scene_is_refused()
  {
-    use mag_protocol::floats::Floats;
-    use mag_protocol::message::TrajectoryChunk;
-    use mag_protocol::transport::{self, Publisher, TransportConfig};
+    use mag_protocol::message::{Ledger, TrajectoryChunk};
+    use mag_protocol::transport::{self, Publisher};
 
     let dir = scratch("garbage");
     let cfg = config(&dir, 30_000);
@@ -560,66 +655,35 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_or_discrimi
     wait_for_updates(&out, 1, Duration::from_secs(120));
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
     rt.block_on(async {
-        let tc =
-            TransportConfig { connect: vec![format!("tcp/127.0.0.1:{port}")], ..TransportConfig::default() };
-        let session = transport::open(&tc).await.unwrap();
-        let keys = mag_protocol::keys::RunKeys::new(run).unwrap();
-        let books = transport::JsonSubscriber::declare(
-            &session,
-            keys.metrics(mag_protocol::keys::Role::Learner, 0),
-            64,
-        )
-        .await
-        .unwrap();
+        let (session, keys, books) = intruder(run, port).await;
+        greet_as(&session, &keys, 77, 1).await;
         let p = Publisher::<TrajectoryChunk>::declare(&session, keys.trajectory(77)).await.unwrap();
         assert!(p.wait_for_subscribers(Duration::from_secs(30)).await.unwrap(), "the learner is never seen");
         for i in 0..5u8 {
             p.put_bytes(vec![i; 40]).await.unwrap();
         }
-        let nan = TrajectoryChunk {
-            run: run.into(),
-            actor: 77,
-            incarnation: 1,
-            env: 0,
-            seq: 0,
-            first_step: 0,
-            first_episode: 0,
-            policy_version: 0,
-            obs_dim: 23,
-            act_dim: 2,
-            obs: Floats(vec![f32::NAN; 23]),
-            actions: Floats(vec![0.0; 2]),
-            log_probs: Floats(vec![0.0]),
-            rewards: Floats(vec![0.0]),
-            flags: vec![0],
-            final_obs: Floats(vec![]),
-            next_obs: Floats(vec![0.0; 23]),
-            memory: Floats::default(),
-        };
+        let valid = one_step_chunk(run);
+        let nan = TrajectoryChunk { obs: mag_protocol::floats::Floats(vec![f32::NAN; 23]), ..valid.clone() };
         p.put(&nan).await.unwrap();
-        // A chunk naming actor 78 on actor 77's key, and one of 77's stream numbered a million
-        // (were it the stream's position, 77's later chunks would all be duplicates).
-        p.put(&TrajectoryChunk { actor: 78, ..nan.clone() }).await.unwrap();
-        let far = TrajectoryChunk { seq: 1_000_000, obs: Floats(vec![0.0; 23]), ..nan.clone() };
-        p.put(&far).await.unwrap();
-        // Closed once the learner's books show all eight: none is lost in the closing session.
-        let t = Instant::now();
-        loop {
-            assert!(t.elapsed() < Duration::from_secs(30), "the learner never booked the garbage");
-            let (_, doc) =
-                tokio::time::timeout(Duration::from_secs(30), books.recv()).await.unwrap().unwrap();
-            let Ok(doc) = doc else { continue };
-            // The ingest metrics carry the books as the learner keeps them.
-            let a: Accounting = serde_json::from_value(doc["accounting"].clone()).unwrap();
-            let undecodable: u64 = a.undecodable.values().sum();
-            let chunks = |m: &BTreeMap<String, Counts>, reason: &str| m.get(reason).map_or(0, |c| c.chunks);
-            if undecodable >= 5
-                && chunks(&a.invalid, "non_finite") == 1
-                && chunks(&a.foreign, "beyond_window") == 1
-            {
-                break;
-            }
-        }
+        // A chunk naming actor 78 on actor 77's key, one of 77's stream numbered a million
+        // (were it the stream's position, 77's later chunks would all be duplicates), and one of
+        // an incarnation of 77 that made no hello.
+        p.put(&TrajectoryChunk { actor: 78, ..valid.clone() }).await.unwrap();
+        p.put(&TrajectoryChunk { seq: 1_000_000, ..valid.clone() }).await.unwrap();
+        p.put(&TrajectoryChunk { incarnation: 2, ..valid.clone() }).await.unwrap();
+        // A ledger naming actor 78 on 77's key.
+        let l = Publisher::<Ledger>::declare(&session, keys.ledger(77)).await.unwrap();
+        let ledger = Ledger { run: run.into(), actor: 78, incarnation: 1, last: true, streams: vec![] };
+        l.put(&ledger).await.unwrap();
+        // Closed once the learner's books show them all: none is lost in the closing session.
+        books_until(&books, "the garbage", |a| {
+            a.undecodable.values().sum::<u64>() >= 5
+                && chunks_of(&a.invalid, "non_finite") == 1
+                && chunks_of(&a.foreign, "beyond_window") == 1
+                && chunks_of(&a.foreign, "no_hello") == 1
+                && a.ledgers_refused.get("key") == Some(&1)
+        })
+        .await;
         transport::close(session, Duration::from_secs(3)).await.unwrap();
     });
     // An actor of another scene joins: its handshake fails, naming the field, and it exits.
@@ -666,14 +730,112 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_or_discrimi
     let a = &runtime(&s).accounting.accounting;
     let undecodable: u64 = a.undecodable.values().sum();
     assert_eq!(undecodable, 5, "{a:#?}");
-    let chunks = |m: &BTreeMap<String, Counts>, reason: &str| m.get(reason).map_or(0, |c| c.chunks);
-    assert_eq!(chunks(&a.invalid, "non_finite"), 1, "{a:#?}");
-    assert_eq!(a.invalid_by_actor.get(&77).map_or(0, |m| chunks(m, "non_finite")), 1, "{a:#?}");
-    assert_eq!(chunks(&a.foreign, "key"), 1, "{a:#?}");
-    assert_eq!(chunks(&a.foreign, "beyond_window"), 1, "{a:#?}");
+    assert_eq!(chunks_of(&a.invalid, "non_finite"), 1, "{a:#?}");
+    assert_eq!(a.invalid_by_actor.get(&77).map_or(0, |m| chunks_of(m, "non_finite")), 1, "{a:#?}");
+    assert_eq!(chunks_of(&a.foreign, "key"), 1, "{a:#?}");
+    assert_eq!(chunks_of(&a.foreign, "beyond_window"), 1, "{a:#?}");
+    assert_eq!(chunks_of(&a.foreign, "no_hello"), 1, "{a:#?}");
+    assert_eq!(a.ledgers_refused.get("key"), Some(&1), "{a:#?}");
     assert!(!a.published_by_actor.contains_key(&78), "{a:#?}");
+    assert_eq!(a.published_by_actor[&77].len(), 1, "only the greeted incarnation is booked: {a:#?}");
     assert!(learner.contains("is not its own (key)"), "{learner}");
     assert_balanced(&runtime(&s).accounting);
+}
+
+/// An actor of the run (admitted by its hello) whose chunks lie in their headers: a policy version
+/// near `u64::MAX`, counters at `u64::MAX`, 300 and 500 000 steps in one chunk (`too_long`, and
+/// `too_large` unread); then a flood of 100 000 chunks, each of a fresh incarnation that made no
+/// hello (refused, or shed when the ingest's queue is full). Each is refused by its reason, the
+/// learner's version stays its own (taken, the first would lift it past every honest chunk), its
+/// memory and its books document stay within fixed bounds of before the flood, and the run
+/// finishes with balanced books. The learner checks overflow in this build, so a counter that
+/// wrapped would have panicked it.
+#[test]
+fn chunks_with_forged_headers_and_a_flood_of_fresh_incarnations_are_refused_by_reason_and_the_learner_stays_bounded()
+ {
+    use mag_protocol::floats::Floats;
+    use mag_protocol::message::TrajectoryChunk;
+    use mag_protocol::transport::{self, Publisher};
+
+    let dir = scratch("forged");
+    let cfg = config(&dir, 30_000);
+    let out = dir.join("run");
+    let run = "forged";
+    let port = free_port();
+    let child = train(&cfg, &out, 2, &["--run", run, "--port", &port.to_string()]);
+    wait_for_updates(&out, 1, Duration::from_secs(120));
+    let learner = find_process(&["learner", "--run", run]).expect("the learner is running");
+    let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
+    let (rss, doc) = rt.block_on(async {
+        let (session, keys, books) = intruder(run, port).await;
+        greet_as(&session, &keys, 77, 1).await;
+        let p = Publisher::<TrajectoryChunk>::declare(&session, keys.trajectory(77)).await.unwrap();
+        assert!(p.wait_for_subscribers(Duration::from_secs(30)).await.unwrap(), "the learner is never seen");
+        let valid = one_step_chunk(run);
+        p.put(&TrajectoryChunk { policy_version: u64::MAX - 4, ..valid.clone() }).await.unwrap();
+        p.put(&TrajectoryChunk { env: 1, seq: u64::MAX, first_step: u64::MAX, ..valid.clone() })
+            .await
+            .unwrap();
+        // Longer than a chunk may be (256 steps), and far longer than the learner reads.
+        for n in [300, 500_000] {
+            let long = TrajectoryChunk {
+                env: 2,
+                obs: Floats(vec![0.0; n * 23]),
+                actions: Floats(vec![0.0; n * 2]),
+                log_probs: Floats(vec![0.0; n]),
+                rewards: Floats(vec![0.0; n]),
+                flags: vec![0; n],
+                ..valid.clone()
+            };
+            p.put(&long).await.unwrap();
+        }
+        let (before, doc_before) = books_until(&books, "the forged headers", |a| {
+            chunks_of(&a.foreign, "policy_ahead") == 1
+                && chunks_of(&a.foreign, "overflow") == 1
+                && chunks_of(&a.foreign, "too_long") == 1
+                && a.undecodable.get("too_large") == Some(&1)
+        })
+        .await;
+        let rss_before = rss_mib(learner);
+        // Not read while flooding: a full FIFO would stall this session's links.
+        drop(books);
+        let flood = 100_000u64;
+        for i in 0..flood {
+            p.put(&TrajectoryChunk { incarnation: 1000 + i, ..valid.clone() }).await.unwrap();
+        }
+        let books = books_of(&session, &keys).await;
+        // Each flood chunk is refused unread by its incarnation, or shed if the queue was full.
+        let (after, doc_after) =
+            books_until(&books, "the flood", |a| chunks_of(&a.foreign, "no_hello") + a.shed == flood).await;
+        let rss_after = rss_mib(learner);
+        assert_eq!(after.streams, before.streams, "the flood opened streams: {after:#?}");
+        assert!(!after.published_by_actor.contains_key(&77), "{after:#?}");
+        eprintln!(
+            "flood of {flood}: {} refused (no_hello), {} shed",
+            chunks_of(&after.foreign, "no_hello"),
+            after.shed
+        );
+        transport::close(session, Duration::from_secs(3)).await.unwrap();
+        ((rss_before, rss_after), (doc_before, doc_after))
+    });
+    eprintln!(
+        "learner resident memory {:.1} MiB before the flood, {:.1} after; books document {} bytes before, {} after",
+        rss.0, rss.1, doc.0, doc.1
+    );
+    assert!(rss.1 < rss.0 + 16.0, "the learner grew from {:.1} to {:.1} MiB under the flood", rss.0, rss.1);
+    // One reason more (no_hello), nothing per incarnation.
+    assert!(doc.1 < doc.0 + 512, "the books document grew from {} to {} bytes", doc.0, doc.1);
+    finish(child, Duration::from_secs(240));
+    let s = summary(&out);
+    assert!(s.training.finished, "{s:#?}");
+    assert!(s.training.policy_version < 100, "the forged version was taken: {s:#?}");
+    let books = &runtime(&s).accounting;
+    assert_eq!(runtime(&s).restarts.learner, 0, "{s:#?}");
+    assert_balanced(books);
+    let learner_log = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
+    for reason in ["policy_ahead", "overflow", "too_long", "no_hello"] {
+        assert!(learner_log.contains(&format!("is not its own ({reason})")), "{reason}: {learner_log}");
+    }
 }
 
 #[test]

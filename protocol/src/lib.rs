@@ -11,6 +11,7 @@
 //! derives in [`seeds`], a secure run's certificates, passwords and access rules in [`secure`].
 
 pub mod atomic_file;
+pub mod books;
 pub mod checkpoint;
 pub mod codec;
 pub mod demo;

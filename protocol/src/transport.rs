@@ -4,7 +4,10 @@
 //! Data is published with `CongestionControl::Block`: Zenoh's default, Drop, loses messages
 //! silently under load. Block can stall a slow link, so applications bound what is in flight
 //! themselves (credits, windows). Subscriber queues are FIFOs of a size the caller chooses;
-//! when one is full, Zenoh's receive path waits, which is the back-pressure.
+//! when one is full, Zenoh's receive path waits, which is the back-pressure. Zenoh's receive
+//! threads are shared by every key, so a key that anyone may flood gets a shedding queue
+//! instead ([`Subscriber::declare_shedding`]): what does not fit is dropped and counted, and a
+//! flood there cannot hold up a reply that another task waits for.
 //!
 //! Error policy: every failure is a [`TransportError`] naming the operation and the key; a
 //! message that arrives but does not decode is not an error of the transport: it is handed to
@@ -12,6 +15,8 @@
 
 use std::marker::PhantomData;
 use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Duration;
 
 pub use zenoh::Session;
@@ -525,36 +530,93 @@ pub struct Received<M> {
     pub message: Result<M, CodecError>,
 }
 
-/// Receives messages of one type from a key expression through a FIFO of fixed capacity.
+/// Where a subscriber's samples wait.
+enum Queue {
+    /// Zenoh's FIFO: when it is full, Zenoh's receive path waits.
+    Wait(zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>),
+    /// A queue that drops what does not fit, counting it in `shed`.
+    Shed {
+        _subscriber: zenoh::pubsub::Subscriber<()>,
+        samples: tokio::sync::Mutex<tokio::sync::mpsc::Receiver<Sample>>,
+        shed: Arc<AtomicU64>,
+    },
+}
+
+/// Receives messages of one type from a key expression through a queue of fixed capacity.
 pub struct Subscriber<M> {
-    inner: zenoh::pubsub::Subscriber<FifoChannelHandler<Sample>>,
+    queue: Queue,
     key: String,
     limit: usize,
     _message: PhantomData<fn() -> M>,
 }
 
 impl<M: Message> Subscriber<M> {
-    /// `capacity` messages wait at most; `limit` bounds one message's body (bytes).
+    /// `capacity` messages wait at most (Zenoh waits while they do); `limit` bounds one
+    /// message's body (bytes).
     pub async fn declare(
         session: &Session,
         key: String,
         capacity: usize,
         limit: usize,
     ) -> Result<Self, TransportError> {
-        let inner = declare_fifo_subscriber(session, &key, capacity).await?;
-        Ok(Self { inner, key, limit, _message: PhantomData })
+        let queue = Queue::Wait(declare_fifo_subscriber(session, &key, capacity).await?);
+        Ok(Self { queue, key, limit, _message: PhantomData })
+    }
+
+    /// As [`Subscriber::declare`], but a message that arrives while `capacity` wait is dropped
+    /// and counted ([`Subscriber::shed`]) rather than waited for: for keys any member may put
+    /// on, whose sender a full queue must not let hold up Zenoh's receive threads.
+    pub async fn declare_shedding(
+        session: &Session,
+        key: String,
+        capacity: usize,
+        limit: usize,
+    ) -> Result<Self, TransportError> {
+        let (tx, rx) = tokio::sync::mpsc::channel(capacity.max(1));
+        let shed = Arc::new(AtomicU64::new(0));
+        let counter = shed.clone();
+        let subscriber = session
+            .declare_subscriber(key.clone())
+            .callback(move |sample| {
+                if tx.try_send(sample).is_err() {
+                    counter.fetch_add(1, Ordering::Relaxed);
+                }
+            })
+            .await
+            .map_err(|e| TransportError::Declare {
+                what: "subscriber",
+                key: key.clone(),
+                message: e.to_string(),
+            })?;
+        let queue = Queue::Shed { _subscriber: subscriber, samples: tokio::sync::Mutex::new(rx), shed };
+        Ok(Self { queue, key, limit, _message: PhantomData })
+    }
+
+    /// Messages dropped because the queue was full (always 0 for [`Subscriber::declare`]).
+    pub fn shed(&self) -> u64 {
+        match &self.queue {
+            Queue::Wait(_) => 0,
+            Queue::Shed { shed, .. } => shed.load(Ordering::Relaxed),
+        }
     }
 
     /// The next message; an error only when the subscription is closed.
     pub async fn recv(&self) -> Result<Received<M>, TransportError> {
-        let sample =
-            self.inner.recv_async().await.map_err(|_| TransportError::Closed { key: self.key.clone() })?;
+        let closed = || TransportError::Closed { key: self.key.clone() };
+        let sample = match &self.queue {
+            Queue::Wait(s) => s.recv_async().await.map_err(|_| closed())?,
+            Queue::Shed { samples, .. } => samples.lock().await.recv().await.ok_or_else(closed)?,
+        };
         Ok(self.decode(&sample))
     }
 
     /// A message that is already waiting, if any.
     pub fn try_recv(&self) -> Option<Received<M>> {
-        self.inner.try_recv().ok().flatten().map(|sample| self.decode(&sample))
+        let sample = match &self.queue {
+            Queue::Wait(s) => s.try_recv().ok().flatten(),
+            Queue::Shed { samples, .. } => samples.try_lock().ok()?.try_recv().ok(),
+        };
+        sample.map(|sample| self.decode(&sample))
     }
 
     fn decode(&self, sample: &Sample) -> Received<M> {

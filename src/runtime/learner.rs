@@ -6,8 +6,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Args;
-use mag_learner::service::accounting::Limits;
 use mag_learner::service::{self, LearnerSettings};
+use mag_protocol::books::Limits;
 use mag_protocol::run_dir::RunDir;
 use mag_protocol::spaces::{AUV_ACT_DIM, AUV_OBS_DIM};
 use mag_sim::scene::Scene;

@@ -11,8 +11,8 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use mag_learner::service::accounting::BooksReport;
 use mag_learner::trainer::TrainingSummary;
+use mag_protocol::books::BooksReport;
 use mag_protocol::keys::{Role, RunKeys};
 use mag_protocol::run_dir::{self, RunDir};
 use mag_protocol::secure::{Principal, RunCerts};
@@ -312,10 +312,10 @@ impl Supervisor {
         let tc = TransportConfig {
             mode: Some(if self.secure.is_some() { Mode::Client } else { Mode::Peer }),
             connect: vec![self.endpoint.clone()],
-            secure: self
-                .secure
-                .as_ref()
-                .map(|d| Secure { dir: RunCerts::new(d).of(Principal::Monitor), principal: Principal::Monitor }),
+            secure: self.secure.as_ref().map(|d| Secure {
+                dir: RunCerts::new(d).of(Principal::Monitor),
+                principal: Principal::Monitor,
+            }),
             ..TransportConfig::default()
         };
         let session = transport::open(&tc).await?;
@@ -535,7 +535,8 @@ impl Procs {
         }
         let learner = Proc::new("learner", [vec![s("learner")], learner_args].concat(), run_dir);
         let disc = (cfg.algorithm.uses_gail() && !a.sample_only).then(|| {
-            let args = common(Principal::Discriminator, &[s("--out"), out.clone(), s("--connect"), s(endpoint)]);
+            let args =
+                common(Principal::Discriminator, &[s("--out"), out.clone(), s("--connect"), s(endpoint)]);
             Proc::new("discriminator", [vec![s("discriminator")], args].concat(), run_dir)
         });
         let actors = (0..cfg.actors)

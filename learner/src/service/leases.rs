@@ -4,7 +4,7 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use super::accounting::Accounting;
+use mag_protocol::books::Accounting;
 
 /// The learner's leases on actor incarnations: each is renewed by every chunk or ledger heard
 /// from it (an actor sends its ledger at least once a second, also while it waits for credit);

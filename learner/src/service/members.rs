@@ -79,7 +79,8 @@ pub(super) type SharedAdmissions = Arc<Mutex<Admissions>>;
 impl Admissions {
     /// The admissions kept in `file`, or none if there is no such file.
     pub(super) fn load(file: PathBuf, limit: usize) -> std::io::Result<Self> {
-        let mut a: Admissions = if file.exists() { run_dir::read_json(&file)? } else { Admissions::default() };
+        let mut a: Admissions =
+            if file.exists() { run_dir::read_json(&file)? } else { Admissions::default() };
         a.limit = limit;
         a.file = file;
         Ok(a)

@@ -3,7 +3,7 @@
 //! uses GAIL, broadcasts every new policy, checkpoints, and resumes from its run folder when
 //! restarted.
 //!
-//! Threads: the async side receives, validates and books chunks (see [`accounting`]), grants
+//! Threads: the async side receives, validates and books chunks (see [`mag_protocol::books`]), grants
 //! credits, serves the current policy and watches membership; a blocking thread owns the
 //! trainer. Between them a bounded channel: while an update runs, chunks wait there, then in the
 //! subscriber's FIFO, then the actors' credit windows close, so memory stays bounded however
@@ -13,7 +13,6 @@
 //! trainer and file failures end the service with a [`ServiceError`] after what it had
 //! checkpointed, and `mag train` restarts it from there.
 
-pub mod accounting;
 mod leases;
 mod members;
 mod remote;
@@ -23,7 +22,7 @@ use std::collections::{HashMap, HashSet};
 use std::time::{Duration, Instant};
 
 use mag_protocol::checkpoint::CheckpointError;
-use mag_protocol::codec::{DEFAULT_LIMIT, PROTOCOL_VERSION};
+use mag_protocol::codec::PROTOCOL_VERSION;
 use mag_protocol::expert::ExpertSet;
 use mag_protocol::keys::{Role, RunKeys};
 use mag_protocol::message::{Control, Credit, Hello, Ledger, PolicyUpdate, TrajectoryChunk};
@@ -35,12 +34,12 @@ use mag_protocol::transport::{
 use serde::Serialize;
 use tokio::sync::{mpsc, watch};
 
-use self::accounting::{Accounting, BooksReport, Counts, Limits, Verdict};
 use self::leases::Leases;
 use self::members::{Admissions, Live, SharedAdmissions, Standing, live_actors, live_members};
 pub use self::remote::RemoteRewarder;
 use self::training::{TrainCtx, TrainerThread};
 use crate::trainer::{MetricsFileError, Trainer, TrainerConfig, TrainerError};
+use mag_protocol::books::{Accounting, BooksReport, Counts, Limits, Verdict};
 
 /// Everything the learner service is started with.
 pub struct LearnerSettings {
@@ -84,6 +83,20 @@ pub enum ServiceError {
     Io(#[from] std::io::Error),
     #[error("the trainer thread ended abnormally: {0}")]
     Thread(String),
+}
+
+/// Chunks (and ledgers) that wait for the ingest at most; more are shed. Honest actors have at
+/// most their credit window in flight per stream, so a run whose streams times the window exceed
+/// it loses chunks while an update runs (booked lost, never trained on).
+const INGEST_QUEUE: usize = 1024;
+
+/// The largest encoded chunk of `limits.chunk_steps` steps and twice as many more (so that a
+/// chunk a little too long is read and refused by name, `too_long`), of these sizes and this
+/// memory: the decoder's bound, so a longer message is dropped as `too_large` unread.
+fn chunk_bytes(limits: &Limits, (od, ad): (usize, usize), memory: usize) -> usize {
+    let per_step = 2 * od + ad + 3;
+    let floats = 2 * limits.chunk_steps as usize * per_step + od + memory;
+    4 * floats + 4096
 }
 
 /// The ingest side's metrics (`metrics/learner/0`).
@@ -235,9 +248,13 @@ impl Ingest {
             sample_only: s.sample_only,
         };
         let (trainer_thread, trainer_done) = training::spawn(ctx);
+        let chunk_limit = chunk_bytes(&s.limits, s.dims, policy.borrow().snapshot.memory_size());
         let ingest = Self {
-            traj: Subscriber::declare(&session, keys.trajectories(), 256, DEFAULT_LIMIT).await?,
-            ledgers: Subscriber::declare(&session, keys.ledgers(), 256, 1 << 20).await?,
+            // Any actor may put on these: a flood is shed here, never waited for (see
+            // `transport`), and what a shed chunk leaves is a gap, booked lost.
+            traj: Subscriber::declare_shedding(&session, keys.trajectories(), INGEST_QUEUE, chunk_limit)
+                .await?,
+            ledgers: Subscriber::declare_shedding(&session, keys.ledgers(), INGEST_QUEUE, 1 << 20).await?,
             control: Publisher::declare(&session, keys.control()).await?,
             metrics: JsonPublisher::declare(&session, keys.metrics(Role::Learner, 0)).await?,
             credit_pubs: HashMap::new(),
@@ -453,6 +470,7 @@ impl Ingest {
         }
         self.last_metrics = Instant::now();
         self.say_now = false;
+        self.books.shed = self.traj.shed() + self.ledgers.shed();
         let doc = IngestMetrics {
             role: "learner",
             policy_version: self.policy.borrow().snapshot.version,
@@ -480,6 +498,7 @@ impl Ingest {
         self.chunks = None;
         let unused = trainer_thread.await.map_err(|e| ServiceError::Thread(e.to_string()))??;
         self.books.unused(unused);
+        self.books.shed = self.traj.shed() + self.ledgers.shed();
         self.books.close();
         run_dir::write_json(&self.run_dir.accounting(), &BooksReport::of(&self.books))?;
         tracing::info!(

@@ -12,10 +12,10 @@ use mag_protocol::transport::{JsonPublisher, Publisher, Session};
 use serde::Serialize;
 use tokio::sync::{mpsc, watch};
 
-use super::accounting::Counts;
 use super::members::{Live, live_members};
 use super::{RemoteRewarder, ServiceError};
 use crate::trainer::{MetricsLog, Outcome, Trainer, UpdateRecord};
+use mag_protocol::books::Counts;
 
 /// The trainer's metrics (`metrics/learner/1`): an update's record and the run's progress.
 #[derive(Serialize)]

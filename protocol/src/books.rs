@@ -17,7 +17,7 @@
 
 use std::collections::{BTreeMap, HashMap, HashSet};
 
-use mag_protocol::message::{Ledger, StreamTally, TrajectoryChunk};
+use crate::message::{Ledger, StreamTally, TrajectoryChunk};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -146,6 +146,10 @@ pub struct Accounting {
     /// one stream more than the books keep (`too_many_streams`).
     #[serde(default)]
     pub ledgers_refused: BTreeMap<String, u64>,
+    /// Chunks and ledgers dropped unread because the ingest's queue was full (a flood, or more
+    /// in flight than it holds): a shed chunk of a stream shows as its gap, booked lost.
+    #[serde(default)]
+    pub shed: u64,
     pub streams: usize,
     /// Streams whose actor sent its last ledger (it left cleanly).
     pub streams_ended: usize,
@@ -310,7 +314,12 @@ impl Accounting {
     /// have sent (`beyond_window`); or not continuing its stream (`discontinuous`): the next
     /// chunk starts where the last one ended, and a gap of n chunks holds at most n chunks'
     /// steps and no more episodes than steps.
-    fn continuation(&self, at: Counts, counts: Counts, known: Option<&Stream>) -> Result<Counts, &'static str> {
+    fn continuation(
+        &self,
+        at: Counts,
+        counts: Counts,
+        known: Option<&Stream>,
+    ) -> Result<Counts, &'static str> {
         let most = self.limits.chunk_steps;
         if counts.steps > most {
             return Err("too_long");
@@ -327,7 +336,9 @@ impl Accounting {
             return if fits { Ok(after) } else { Err("discontinuous") };
         };
         let tally = known.and_then(|s| s.tally);
-        if at.chunks >= next.chunks.saturating_add(self.reach()) && tally.is_none_or(|t| at.chunks >= t.chunks) {
+        if at.chunks >= next.chunks.saturating_add(self.reach())
+            && tally.is_none_or(|t| at.chunks >= t.chunks)
+        {
             return Err("beyond_window");
         }
         if at.chunks < next.chunks {
@@ -454,6 +465,13 @@ impl Accounting {
     /// published == consumed + stale + invalid + lost + expired + after_stop + before_start, in
     /// chunks, steps and episodes, and no stream disagrees with its actor's last ledger.
     pub fn balanced(&self) -> bool {
+        self.adds_up() && self.disagreeing_streams == 0
+    }
+
+    /// published == consumed + stale + invalid + lost + expired + after_stop + before_start, in
+    /// chunks, steps and episodes: true whatever arrives (an actor whose ledger lies shows in
+    /// `disagreeing_streams` instead).
+    pub fn adds_up(&self) -> bool {
         let mut sum = self.consumed;
         sum.add(self.stale);
         sum.add(self.lost);
@@ -463,13 +481,13 @@ impl Accounting {
         for c in self.invalid.values() {
             sum.add(*c);
         }
-        sum == self.published && self.disagreeing_streams == 0
+        sum == self.published
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use mag_protocol::floats::Floats;
+    use crate::floats::Floats;
 
     use super::*;
 
@@ -652,7 +670,8 @@ mod tests {
         let mut a = Accounting::new(false, limits());
         for env in 0..10 {
             let verdict = a.admit(&TrajectoryChunk { env, ..chunk(0, 0, 0, None) }, None, false, false);
-            let expected = if env < 8 { Verdict::Consume } else { Verdict::Foreign("too_many_streams".into()) };
+            let expected =
+                if env < 8 { Verdict::Consume } else { Verdict::Foreign("too_many_streams".into()) };
             assert_eq!(verdict, expected, "stream {env}");
         }
         a.ledger(&ledger(9, 1, 4, 0, true));
