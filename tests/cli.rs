@@ -1,5 +1,7 @@
 //! The `mag` binary end to end: demonstrations, evaluation and clear errors on bad input.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -254,8 +256,7 @@ fn mag_learn_killed_and_resumed_ends_with_the_weights_of_an_uninterrupted_run() 
 /// weights of a run never disturbed.
 #[test]
 fn a_checkpoint_save_that_fails_or_is_killed_leaves_the_previous_one_to_resume_from() {
-    if !Command::new("strace").arg("-V").output().is_ok_and(|o| o.status.success()) {
-        eprintln!("skipped: strace is not installed");
+    if !common::capable("strace", common::runs("strace", &["-V"])) {
         return;
     }
     let dir = scratch("ckpt-faults");
@@ -413,4 +414,59 @@ fn export_refuses_a_missing_or_damaged_policy_file_naming_it() {
     let o = mag(&["export", "--onnx", damaged.to_str().unwrap(), out.to_str().unwrap()]);
     assert!(!o.status.success() && text(&o).contains("bad.magpol"), "{}", text(&o));
     assert!(!out.exists(), "nothing written for a bad policy");
+}
+
+/// `mag certs` gives each principal a folder with only its own secrets, the authority's key
+/// apart; a `--secure` process given a folder that holds the authority's key (or another
+/// principal's) refuses to start and names the file.
+#[test]
+fn a_secure_learner_given_a_folder_with_the_authoritys_key_refuses_to_start_naming_it() {
+    let dir = scratch("certs-own");
+    let certs = dir.join("certs");
+    let o = mag(&["certs", "--out", certs.to_str().unwrap(), "--actors", "2"]);
+    assert!(o.status.success(), "{}", text(&o));
+    let names = |d: &Path| {
+        let mut n: Vec<String> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        n.sort();
+        n
+    };
+    assert_eq!(names(&certs.join("authority")), ["ca.key", "ca.pem"]);
+    assert_eq!(
+        names(&certs.join("actor-1")),
+        ["actor-1.json5", "actor-1.key", "actor-1.password", "actor-1.pem", "ca.pem"]
+    );
+    assert_eq!(
+        names(&certs.join("router")),
+        ["ca.pem", "passwords", "router.json5", "router.key", "router.pem"]
+    );
+    assert!(!certs.join("actor").exists(), "--actors issues no shared actor identity");
+    let learner = certs.join("learner");
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs/ppo-scene1.toml");
+    let start = |folder: &Path| {
+        mag(&[
+            "learner",
+            "--config",
+            config,
+            "--out",
+            dir.join("run").to_str().unwrap(),
+            "--connect",
+            "quic/127.0.0.1:9",
+            "--secure",
+            folder.to_str().unwrap(),
+        ])
+    };
+    for (stolen, what) in [
+        ("authority/ca.key", "ca.key, the authority's key"),
+        ("actor-0/actor-0.key", "actor-0.key, another principal's secret"),
+    ] {
+        let file = std::path::Path::new(stolen).file_name().unwrap();
+        std::fs::copy(certs.join(stolen), learner.join(file)).unwrap();
+        let o = start(&learner);
+        assert!(!o.status.success(), "{}", text(&o));
+        assert!(text(&o).contains(&format!("holds {what}")), "{}", text(&o));
+        std::fs::remove_file(learner.join(file)).unwrap();
+    }
 }

@@ -3,6 +3,8 @@
 //! garbage on the trajectory key is dropped and counted. And across hosts: the router
 //! setup of docs/distributed.md on three network namespaces.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -12,6 +14,7 @@ use mag::summary::{RunSummary, RuntimeReport};
 use mag_actor::service::ActorReport;
 use mag_learner::trainer::TrainingSummary;
 use mag_protocol::books::{Accounting, BooksReport, Counts};
+use mag_protocol::secure::Principal;
 use mag_sim::eval::EvalReport;
 use serde::de::DeserializeOwned;
 
@@ -456,8 +459,7 @@ fn a_killed_learner_resumes_from_its_checkpoint_and_the_version_keeps_growing() 
 /// train` starts it again from the previous checkpoint and the run finishes.
 #[test]
 fn a_failed_checkpoint_save_of_the_learner_is_published_and_the_run_resumes_from_the_previous_one() {
-    if !Command::new("strace").arg("-V").output().is_ok_and(|o| o.status.success()) {
-        eprintln!("skipped: strace is not installed");
+    if !common::capable("strace", common::runs("strace", &["-V"])) {
         return;
     }
     let port = free_port().to_string();
@@ -924,8 +926,8 @@ impl Hosts {
     /// to make them is a test failure, not a skip.
     fn new() -> Option<Hosts> {
         static MADE: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
-        // SAFETY: geteuid(2) has no preconditions.
-        if !nix::unistd::geteuid().is_root() || Command::new("ip").arg("-V").output().is_err() {
+        let able = nix::unistd::geteuid().is_root() && common::runs("ip", &["-V"]);
+        if !common::capable("network namespaces (root and iproute2)", able) {
             return None;
         }
         // Unique per test in this process, since the tests run in parallel threads.
@@ -1087,37 +1089,49 @@ fn run_on_three_hosts_with(
     secure: Option<&Path>,
     fault: impl FnOnce(&mut Hosts, &Path) -> End,
 ) -> Option<HostRun> {
-    let Some(mut hosts) = Hosts::new() else {
-        eprintln!("skipped: network namespaces need root and iproute2");
-        return None;
-    };
+    let Some(mut hosts) = Hosts::new() else { return None };
     let (dir, cfg, out) = folder_with_demos(name, steps);
     let cfg = cfg.to_str().unwrap();
     let o = out.to_str().unwrap();
     let log = |name: &str| dir.join(format!("{name}.log"));
-    let secure_flags: Vec<&str> = secure.map_or(Vec::new(), |d| vec!["--secure", d.to_str().unwrap()]);
-    let run = [&["--run", name, "--config", cfg][..], extra, &secure_flags].concat();
+    // Each process gets its own folder of the secure run's.
+    let certs = secure.map(mag_protocol::secure::RunCerts::new);
+    let folder = |p: Principal| certs.as_ref().map(|c| c.of(p).path().display().to_string());
+    let secure_flags =
+        |p: Principal| -> Vec<String> { folder(p).map_or(Vec::new(), |f| vec!["--secure".to_owned(), f]) };
+    let run = [&["--run", name, "--config", cfg][..], extra].concat();
     let scheme = if secure.is_some() { "quic" } else { "tcp" };
     let listen = format!("{scheme}/0.0.0.0:7447");
-    hosts.start(0, &[&["router", "--listen", &listen][..], &secure_flags].concat(), &log("router"));
+    let args = |base: &[&str], p: Principal| -> Vec<String> {
+        let mut v: Vec<String> = base.iter().map(|a| a.to_string()).collect();
+        v.extend(secure_flags(p));
+        v
+    };
+    fn strs(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
+    hosts.start(0, &strs(&args(&["router", "--listen", &listen], Principal::Router)), &log("router"));
     let router = format!("{scheme}/10.231.1.1:7447");
     let router = router.as_str();
-    let learner =
-        hosts.start(0, &[&["learner", "--out", o, "--connect", router][..], &run].concat(), &log("learner"));
-    let disc = hosts.start(
-        0,
+    let learner_args =
+        args(&[&["learner", "--out", o, "--connect", router][..], &run].concat(), Principal::Learner);
+    let learner = hosts.start(0, &strs(&learner_args), &log("learner"));
+    let disc_args = args(
         &[&["discriminator", "--out", o, "--connect", router][..], &run].concat(),
-        &log("disc"),
+        Principal::Discriminator,
     );
+    let disc = hosts.start(0, &strs(&disc_args), &log("disc"));
     let mut actors = Vec::new();
     let towards_c = format!("{scheme}/10.231.2.1:7447");
     for (h, endpoint) in [(1, router), (2, towards_c.as_str())] {
         let report = dir.join(format!("actor-{h}.json"));
-        let id = (h - 1).to_string();
-        let args =
+        let id = (h - 1) as u32;
+        let who = certs.as_ref().map_or(Principal::Actor, |c| c.actor(id));
+        let id = id.to_string();
+        let base =
             [&["actor", "--id", &id, "--connect", endpoint, "--report", report.to_str().unwrap()][..], &run];
         let actor_log = log(&format!("actor-{h}"));
-        actors.push((hosts.start(h, &args.concat(), &actor_log), report, actor_log));
+        actors.push((hosts.start(h, &strs(&args(&base.concat(), who)), &actor_log), report, actor_log));
     }
     wait_for_updates(&out, 2, Duration::from_secs(120));
     let end = fault(&mut hosts, &dir);
@@ -1202,7 +1216,7 @@ fn a_secure_run_across_three_hosts_refuses_strangers_and_denies_a_role_what_it_m
             .arg("certs")
             .arg("--out")
             .arg(dir)
-            .arg("--hosts")
+            .args(["--actors", "2", "--hosts"])
             .args(hosts)
             .output()
             .unwrap();
@@ -1234,10 +1248,20 @@ fn a_secure_run_across_three_hosts_refuses_strangers_and_denies_a_role_what_it_m
     std::fs::write(&policy, mag_protocol::codec::encode(&update).unwrap()).unwrap();
 
     let mut tried = String::new();
-    let r = run_on_three_hosts_with("secure", 40_000, &[], Some(&ours), |hosts, _| {
+    let r = run_on_three_hosts_with("secure", 40_000, &[], Some(&ours), |hosts, logs| {
+        // Actor 0's incarnation, as a host of the run could learn it; its identity is then taken
+        // by the holder of actor 1's certificate.
+        let learner_log = std::fs::read_to_string(logs.join("learner.log")).unwrap();
+        let joined =
+            learner_log.lines().find_map(|l| l.split("joined: actor 0 (").nth(1)).expect("actor 0 joined");
+        let victim = u64::from_str_radix(&joined[..16], 16).unwrap();
+        let victims = victim_payloads(&certs, victim);
         let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/python/intrude.py");
         let mut cmd = python();
         cmd.arg(script).arg("--certs").arg(&ours).arg("--foreign").arg(&foreign);
+        for (name, file) in &victims {
+            cmd.arg(format!("--victim-{name}")).arg(file);
+        }
         cmd.args(["--router", "10.231.2.1:7447", "--run", "secure", "--stop"])
             .arg(&stop)
             .arg("--policy")
@@ -1264,6 +1288,19 @@ fn a_secure_run_across_three_hosts_refuses_strangers_and_denies_a_role_what_it_m
     let denial = |zid: &str, what: &str| denied.iter().any(|l| l.contains(zid) && l.contains(what));
     assert!(denial(&actor, "Put (ingress) on mag/secure/control"), "{router_log}");
     assert!(denial(&actor, "Put (ingress) on mag/secure/policy"), "{router_log}");
+    // Actor 1's certificate is actor 1's alone: actor 0's keys are denied it.
+    for key in ["traj/0", "ledger/0", "hello/actor/0", "member/actor/0/"] {
+        assert!(denial(&actor, &format!("on mag/secure/{key}")), "{key}: {router_log}");
+    }
+    // What the router let through, on actor 1's own keys, the learner refused by name: a
+    // ledger and a chunk naming actor 0, a hello naming actor 0.
+    let books = &r.books.accounting;
+    assert!(books.ledgers_refused.get("key").is_some_and(|n| *n >= 1), "{books:#?}");
+    assert!(books.foreign.get("key").is_some_and(|c| c.chunks >= 1), "{books:#?}");
+    assert_eq!(books.duplicates, Counts::default(), "{books:#?}");
+    let learner_log = std::fs::read_to_string(r.dir.join("learner.log")).unwrap();
+    assert!(learner_log.contains("on mag/secure/hello/actor/1, not its own key"), "{learner_log}");
+    assert!(!learner_log.contains("refused actor 0"), "{learner_log}");
     assert!(denial(&monitor, "Put (ingress) on mag/secure/control"), "{router_log}");
     // The run's own processes were denied nothing: the rules give each role what it needs.
     let strangers: Vec<&&str> =
@@ -1277,6 +1314,44 @@ fn a_secure_run_across_three_hosts_refuses_strangers_and_denies_a_role_what_it_m
         let report: ActorReport = json(&r.dir.join(format!("actor-{h}.json")));
         assert_eq!(report.policies_refused, 0, "{report:#?}");
     }
+}
+
+/// Messages that would take actor 0's incarnation `victim` over, encoded into files of `dir`: a
+/// hello that the learner would refuse (another scene), a ledger of 10^6 chunks, a chunk
+/// numbered 10^6 and a plain chunk.
+fn victim_payloads(dir: &Path, victim: u64) -> Vec<(&'static str, PathBuf)> {
+    use mag_protocol::codec::encode;
+    use mag_protocol::message::{Hello, Ledger, StreamTally, TrajectoryChunk};
+    let hello = Hello {
+        protocol_version: mag_protocol::codec::PROTOCOL_VERSION,
+        run: "secure".into(),
+        role: mag_protocol::keys::Role::Actor,
+        id: 0,
+        incarnation: victim,
+        obs_dim: 23,
+        act_dim: 2,
+        config_hash: 0,
+    };
+    let tally = StreamTally { env: 0, chunks: 1_000_000, steps: 64_000_000, episodes: 0 };
+    let ledger =
+        Ledger { run: "secure".into(), actor: 0, incarnation: victim, last: false, streams: vec![tally] };
+    let chunk =
+        TrajectoryChunk { run: "secure".into(), actor: 0, incarnation: victim, ..one_step_chunk("secure") };
+    let far = TrajectoryChunk { seq: 1_000_000, ..chunk.clone() };
+    let bytes = [
+        ("hello", encode(&hello).unwrap()),
+        ("ledger", encode(&ledger).unwrap()),
+        ("far", encode(&far).unwrap()),
+        ("chunk", encode(&chunk).unwrap()),
+    ];
+    bytes
+        .into_iter()
+        .map(|(name, b)| {
+            let path = dir.join(format!("victim-{name}.bin"));
+            std::fs::write(&path, b).unwrap();
+            (name, path)
+        })
+        .collect()
 }
 
 /// Network faults on actor 1's host C, one after another, each for a while: 5 % random packet
@@ -1520,4 +1595,59 @@ fn chaos_leaves_the_books_matching_and_tracking_within_1_3_times_a_calm_run() {
     eprintln!("calm: d = {calm:.2} m; {}", counts(&calm_books));
     eprintln!("chaos: d = {d:.2} m after {} faults; {}", faults.len(), counts(&books));
     assert!(d <= 1.3 * calm, "d {d:.2} m under chaos, {calm:.2} m calm");
+}
+
+/// The compose run as docs/distributed.md documents it (`deploy/run.sh`), with the image built from
+/// this build's binary: one of three actor containers is killed (`docker kill`) once the learner
+/// has made two updates. The run goes on without it (its incarnation's lease ends and is booked),
+/// the learner finishes, and the command returns 0 with the books balanced.
+#[test]
+fn a_compose_run_survives_a_killed_actor_container_and_the_documented_command_returns_0() {
+    let able = common::runs("docker", &["info"]) && common::runs("docker-compose", &["version"]);
+    if !common::capable("docker and docker-compose", able) {
+        return;
+    }
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let image =
+        Command::new(repo.join("deploy/build-image.sh")).env("MAG_BIN", env!("CARGO_BIN_EXE_mag")).output();
+    let image = image.unwrap();
+    assert!(image.status.success(), "{}", String::from_utf8_lossy(&image.stderr));
+    let id = std::process::id();
+    let (run, project) = (format!("killed-actor-{id}"), format!("magtest{id}"));
+    let out = repo.join("deploy/runs").join(&run);
+    let file = repo.join("deploy/docker-compose.yml");
+    let log = scratch("compose").join("run.log");
+    let logged = std::fs::File::create(&log).unwrap();
+    let compose = |cmd: &mut Command| {
+        cmd.env("MAG_RUN", &run).env("MAG_STEPS", "30000").env("COMPOSE_PROJECT_NAME", &project);
+    };
+    let mut command = Command::new(repo.join("deploy/run.sh"));
+    command.arg(&file).args(["--scale", "actor=3"]).stdout(logged.try_clone().unwrap()).stderr(logged);
+    compose(&mut command);
+    let mut child = command.spawn().unwrap();
+    wait_for_updates(&out, 2, Duration::from_secs(300));
+    let mut ps = Command::new("docker-compose");
+    ps.arg("-f").arg(&file).args(["ps", "-q", "actor"]);
+    compose(&mut ps);
+    let ids = String::from_utf8(ps.output().unwrap().stdout).unwrap();
+    let victim = ids.lines().next().expect("an actor container").to_owned();
+    assert!(common::runs("docker", &["kill", &victim]), "docker kill {victim}");
+    let t = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        let text = || std::fs::read_to_string(&log).unwrap_or_default();
+        assert!(t.elapsed() < Duration::from_secs(600), "the compose run did not end:\n{}", text());
+        std::thread::sleep(Duration::from_millis(500));
+    };
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(status.success(), "deploy/run.sh returned {status}:\n{text}");
+    let s: TrainingSummary = json(&out.join("learner-summary.json"));
+    assert!(s.finished && s.env_steps >= 30_000, "{s:#?}");
+    let books: BooksReport = json(&out.join("accounting.json"));
+    assert_balanced(&books);
+    assert!(books.accounting.leases_expired >= 1, "the killed actor's lease never ended: {books:#?}");
+    let _ = std::fs::remove_dir_all(&out);
+    let _ = std::fs::remove_file(repo.join("deploy/runs").join(format!("{run}.log")));
 }

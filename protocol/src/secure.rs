@@ -421,7 +421,7 @@ pub fn access_control(run: &str, clients: &[Principal]) -> Value {
         rule("subscribes", &g.subscribes, "egress", &["put"]);
         rule("queries", &g.queries, "ingress", &["query"]);
         rule("queries", &g.queries, "egress", &["reply"]);
-        rule("queries", &[&g.queries[..], &g.heard_queryables].concat(), "egress", &["declare_queryable"]);
+        rule("queryables", &[&g.queries[..], &g.heard_queryables].concat(), "egress", &["declare_queryable"]);
         rule("answers", &g.answers, "ingress", &["declare_queryable", "reply"]);
         rule("answers", &g.answers, "egress", &["query"]);
         rule("tokens", &g.tokens, "ingress", &["liveliness_token"]);
@@ -497,6 +497,11 @@ mod tests {
 
     #[test]
     fn the_access_rules_are_a_config_zenoh_accepts() {
+        // Zenoh refuses rules that share an id when it enables them, not when it reads them.
+        let acl = access_control("*", &Principal::ALL);
+        let ids: Vec<&Value> = acl["rules"].as_array().unwrap().iter().map(|r| &r["id"]).collect();
+        let unique: std::collections::HashSet<String> = ids.iter().map(|i| i.to_string()).collect();
+        assert_eq!(unique.len(), ids.len(), "{ids:?}");
         let mut c = zenoh::Config::default();
         let clients = [&Principal::ALL[..], &[Principal::ActorId(0), Principal::ActorId(7)]].concat();
         c.insert_json5("access_control", &access_control("*", &clients).to_string()).expect("zenoh's schema");

@@ -115,7 +115,7 @@ def test_a_secure_controller_answers_a_vehicle_with_its_certificate(mag_bin, scr
     port = free_port()
     endpoint = f"quic/127.0.0.1:{port}"
     router = subprocess.Popen(
-        [mag_bin, "router", "--listen", endpoint, "--secure", str(certs)],
+        [mag_bin, "router", "--listen", endpoint, "--secure", str(certs / "router")],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )
     controller = None
@@ -126,11 +126,11 @@ def test_a_secure_controller_answers_a_vehicle_with_its_certificate(mag_bin, scr
                 break
             assert time.time() < deadline and router.poll() is None, "the router did not start"
         controller = subprocess.Popen(
-            [mag_bin, "drive", "--policy", str(feed_forward_policy), "--run", "sdrive", "--secure", str(certs),
+            [mag_bin, "drive", "--policy", str(feed_forward_policy), "--run", "sdrive", "--secure", str(certs / "controller"),
              "--connect", endpoint],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         )
-        with client(certs / "vehicle.json5", endpoint, mode="client") as session:
+        with client(certs / "vehicle" / "vehicle.json5", endpoint, mode="client") as session:
             got = drive(session, "sdrive", expert_observations[:50], vehicle="sub-7")
         stats = stop(controller)
         controller = None

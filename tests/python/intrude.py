@@ -4,13 +4,19 @@ JSON line per attempt for tests/runtime.rs to check:
 
 - sessions the router must refuse: plain TCP, QUIC without a client certificate, a certificate of
   another authority, the actor's certificate with a wrong password ({"attempt": ..., "opened": bool});
-- with the actor's own certificate and password: a Control::Stop on mag/<run>/control and a policy
-  update on mag/<run>/policy (payloads encoded by the test), which the access rules must drop
+- with actor 1's own certificate and password: a Control::Stop on mag/<run>/control and a policy
+  update on mag/<run>/policy (payloads encoded by the test), which the access rules must drop;
+  then actor 0's identity taken: a refusing hello for actor 0's incarnation on actor 0's hello key
+  and on its own, a ledger of 10^6 chunks and a chunk numbered 10^6 for actor 0 on actor 0's keys
+  and on its own, a plain chunk on actor 0's key, and actor 0's membership token
   ({"attempt": "actor_puts", "opened": true, "zid": ...});
 - with the monitor's: the run's metrics are read, and a stop put on the control key is dropped
   ({"attempt": "monitor", "metrics": N, "zid": ...}).
 
-    intrude.py --certs DIR --foreign DIR --router HOST:PORT --run NAME --stop FILE --policy FILE
+    intrude.py --certs DIR --foreign DIR --router HOST:PORT --run NAME --stop FILE --policy FILE \
+        --victim-hello FILE --victim-ledger FILE --victim-far FILE --victim-chunk FILE
+
+DIR is a `mag certs --actors 2` folder (one folder per principal).
 """
 
 import argparse
@@ -50,14 +56,17 @@ def main():
     p.add_argument("--run", required=True)
     p.add_argument("--stop", required=True, help="an encoded Control::Stop")
     p.add_argument("--policy", required=True, help="an encoded PolicyUpdate")
+    for victim in ["hello", "ledger", "far", "chunk"]:
+        p.add_argument(f"--victim-{victim}", required=True, help=f"an encoded {victim} of actor 0's incarnation")
     a = p.parse_args()
     quic = f"quic/{a.router}"
-    actor = f"{a.certs}/actor.json5"
+    actor = f"{a.certs}/actor-1/actor-1.json5"
+    victim = {k: open(getattr(a, f"victim_{k}"), "rb").read() for k in ["hello", "ledger", "far", "chunk"]}
     link = "transport__link__tls__"
     stop = open(a.stop, "rb").read()
     policy = open(a.policy, "rb").read()
     # While the run is young: the monitor, then the actor's puts; the refusals last.
-    s = try_open("monitor", config(f"{a.certs}/monitor.json5", quic))
+    s = try_open("monitor", config(f"{a.certs}/monitor/monitor.json5", quic))
     if s is not None:
         seen = []
         s.declare_subscriber(f"mag/{a.run}/metrics/**", lambda sample: seen.append(str(sample.key_expr)))
@@ -75,6 +84,17 @@ def main():
             s.put(f"mag/{a.run}/control", stop)
             s.put(f"mag/{a.run}/policy", policy)
             time.sleep(0.2)
+        run = f"mag/{a.run}"
+        for key in [f"{run}/hello/actor/0", f"{run}/hello/actor/1"]:
+            for _ in s.get(key, payload=victim["hello"], timeout=3.0):
+                pass
+        for own in ["0", "1"]:
+            s.put(f"{run}/ledger/{own}", victim["ledger"])
+            s.put(f"{run}/traj/{own}", victim["far"])
+        s.put(f"{run}/traj/0", victim["chunk"])
+        token = s.liveliness().declare_token(f"{run}/member/actor/0/00000000000000ff")
+        time.sleep(1)
+        token.undeclare()
         print(json.dumps({"attempt": "actor_puts", "opened": True, "zid": str(s.info.zid())}), flush=True)
         time.sleep(1)
         s.close()
@@ -84,10 +104,10 @@ def main():
         # The authority is trusted, but no certificate is presented.
         ("no_certificate", config(None, quic, **{
             "transport__link__protocols": ["quic"],
-            link + "root_ca_certificate": f"{a.certs}/ca.pem",
+            link + "root_ca_certificate": f"{a.certs}/authority/ca.pem",
         })),
-        ("foreign_authority", config(f"{a.foreign}/actor.json5", quic, **{
-            link + "root_ca_certificate": f"{a.certs}/ca.pem",
+        ("foreign_authority", config(f"{a.foreign}/actor-1/actor-1.json5", quic, **{
+            link + "root_ca_certificate": f"{a.certs}/authority/ca.pem",
         })),
         ("wrong_password", config(actor, quic, **{"transport__auth__usrpwd__password": "not-the-password"})),
     ]

@@ -132,10 +132,9 @@ pub(super) async fn answer_hellos(
             let who = theirs.as_ref().map_or("an undecodable hello".to_owned(), |h| {
                 format!("{} {} ({:016x})", h.role, h.id, h.incarnation)
             });
+            let own_key = theirs.as_ref().is_none_or(|h| key == keys.hello(h.role, h.id));
             match &theirs {
-                Some(h) if key != keys.hello(h.role, h.id) => {
-                    tracing::warn!("a hello of {who} on {key}, not its own key: ignored");
-                }
+                _ if !own_key => tracing::warn!("a hello of {who} on {key}, not its own key: ignored"),
                 Some(h) if h.role == Role::Actor => {
                     let recorded = admissions.lock().expect("admissions lock").record(
                         h.id,
@@ -153,7 +152,7 @@ pub(super) async fn answer_hellos(
                 }
                 _ => {}
             }
-            if let Err(e) = &verdict {
+            if let (true, Err(e)) = (own_key, &verdict) {
                 tracing::warn!("refused {who}: {e}");
             }
             if let Err(e) = handshake::answer(q, &ours).await {
