@@ -1089,7 +1089,7 @@ fn run_on_three_hosts_with(
     secure: Option<&Path>,
     fault: impl FnOnce(&mut Hosts, &Path) -> End,
 ) -> Option<HostRun> {
-    let Some(mut hosts) = Hosts::new() else { return None };
+    let mut hosts = Hosts::new()?;
     let (dir, cfg, out) = folder_with_demos(name, steps);
     let cfg = cfg.to_str().unwrap();
     let o = out.to_str().unwrap();
@@ -1648,6 +1648,16 @@ fn a_compose_run_survives_a_killed_actor_container_and_the_documented_command_re
     let books: BooksReport = json(&out.join("accounting.json"));
     assert_balanced(&books);
     assert!(books.accounting.leases_expired >= 1, "the killed actor's lease never ended: {books:#?}");
+    let a = &books.accounting;
+    eprintln!(
+        "compose run with a killed actor: {} s, {} steps published, {} consumed, {} lost, {} expired, {} lease(s) expired",
+        t.elapsed().as_secs(),
+        a.published.steps,
+        a.consumed.steps,
+        a.lost.steps,
+        a.expired.steps,
+        a.leases_expired
+    );
     let _ = std::fs::remove_dir_all(&out);
     let _ = std::fs::remove_file(repo.join("deploy/runs").join(format!("{run}.log")));
 }
