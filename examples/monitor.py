@@ -9,7 +9,7 @@ run ends (the learner said "stopping" in its metrics on learner/0, then its toke
 --duration.
 
     python3 examples/monitor.py --run r1 --connect tcp/10.0.0.1:7447
-    python3 examples/monitor.py --run r1 --config certs/monitor.json5 --mode client --connect quic/10.0.0.1:7447
+    python3 examples/monitor.py --run r1 --config certs/monitor/monitor.json5 --mode client --connect quic/10.0.0.1:7447
 
 The last line it prints names every metrics key and member it saw, for scripts and tests:
     seen metrics: actor/0 discriminator/0 learner/0 learner/1; members: actor=2 discriminator=1 learner=1

@@ -1650,7 +1650,7 @@ fn a_compose_run_survives_a_killed_actor_container_and_the_documented_command_re
     assert!(books.accounting.leases_expired >= 1, "the killed actor's lease never ended: {books:#?}");
     let a = &books.accounting;
     eprintln!(
-        "compose run with a killed actor: {} s, {} steps published, {} consumed, {} lost, {} expired, {} lease(s) expired",
+        "compose run with a killed actor: ended {} s after the kill, {} steps published, {} consumed, {} lost, {} expired, {} lease(s) expired",
         t.elapsed().as_secs(),
         a.published.steps,
         a.consumed.steps,

@@ -544,7 +544,7 @@ async fn grant(
         actor: c.actor,
         incarnation: c.incarnation,
         env: c.env,
-        until_seq: c.seq + 1 + window,
+        until_seq: c.seq.saturating_add(1).saturating_add(window),
         policy_version,
     };
     pubs[&c.actor].put(&credit).await?;
