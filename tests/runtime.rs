@@ -1599,8 +1599,9 @@ fn chaos_leaves_the_books_matching_and_tracking_within_1_3_times_a_calm_run() {
 
 /// The compose run as docs/distributed.md documents it (`deploy/run.sh`), with the image built from
 /// this build's binary: one of three actor containers is killed (`docker kill`) once the learner
-/// has made two updates. The run goes on without it (its incarnation's lease ends and is booked),
-/// the learner finishes, and the command returns 0 with the books balanced.
+/// has made two updates, with enough of the run left for its lease (10 s) to end. The run goes on
+/// without it (its incarnation's lease ends and is booked), the learner finishes, and the command
+/// returns 0 with the books balanced.
 #[test]
 fn a_compose_run_survives_a_killed_actor_container_and_the_documented_command_returns_0() {
     let able = common::runs("docker", &["info"]) && common::runs("docker-compose", &["version"]);
@@ -1619,7 +1620,7 @@ fn a_compose_run_survives_a_killed_actor_container_and_the_documented_command_re
     let log = scratch("compose").join("run.log");
     let logged = std::fs::File::create(&log).unwrap();
     let compose = |cmd: &mut Command| {
-        cmd.env("MAG_RUN", &run).env("MAG_STEPS", "30000").env("COMPOSE_PROJECT_NAME", &project);
+        cmd.env("MAG_RUN", &run).env("MAG_STEPS", "60000").env("COMPOSE_PROJECT_NAME", &project);
     };
     let mut command = Command::new(repo.join("deploy/run.sh"));
     command.arg(&file).args(["--scale", "actor=3"]).stdout(logged.try_clone().unwrap()).stderr(logged);
@@ -1644,7 +1645,7 @@ fn a_compose_run_survives_a_killed_actor_container_and_the_documented_command_re
     let text = std::fs::read_to_string(&log).unwrap();
     assert!(status.success(), "deploy/run.sh returned {status}:\n{text}");
     let s: TrainingSummary = json(&out.join("learner-summary.json"));
-    assert!(s.finished && s.env_steps >= 30_000, "{s:#?}");
+    assert!(s.finished && s.env_steps >= 60_000, "{s:#?}");
     let books: BooksReport = json(&out.join("accounting.json"));
     assert_balanced(&books);
     assert!(books.accounting.leases_expired >= 1, "the killed actor's lease never ended: {books:#?}");
