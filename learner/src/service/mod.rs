@@ -6,8 +6,9 @@
 //! Threads: the async side receives, validates and books chunks (see [`mag_protocol::books`]), grants
 //! credits, serves the current policy and watches membership; a blocking thread owns the
 //! trainer. Between them a bounded channel: while an update runs, chunks wait there, then in the
-//! subscriber's FIFO, then the actors' credit windows close, so memory stays bounded however
-//! long the learner stalls.
+//! subscriber's queue, then the actors' credit windows close, so memory stays bounded however
+//! long the learner stalls. The queue sheds what it cannot hold (booked as a gap) rather than
+//! hold up Zenoh's receive threads, which the trainer's score queries need.
 //!
 //! Error policy: bad messages are dropped and booked by reason (never an error); transport,
 //! trainer and file failures end the service with a [`ServiceError`] after what it had
