@@ -760,7 +760,8 @@ fn chunks_with_forged_headers_and_a_flood_of_fresh_incarnations_are_refused_by_r
     use mag_protocol::transport::{self, Publisher};
 
     let dir = scratch("forged");
-    let cfg = config(&dir, 30_000);
+    // Long enough to outlast the flood on a loaded machine: the books are read while it runs.
+    let cfg = config(&dir, 100_000);
     let out = dir.join("run");
     let run = "forged";
     let port = free_port();
