@@ -638,6 +638,19 @@ async fn books_until(
     }
 }
 
+/// `mag train` of the test config for `steps` with two actors, as run `run` on a free loopback
+/// port that an intruder can join, once it has made one update: its scratch folder, config,
+/// run folder, port and process.
+fn train_on_port(run: &str, steps: u64) -> (PathBuf, PathBuf, PathBuf, u16, Child) {
+    let dir = scratch(run);
+    let cfg = config(&dir, steps);
+    let out = dir.join("run");
+    let port = free_port();
+    let child = train(&cfg, &out, 2, &["--run", run, "--port", &port.to_string()]);
+    wait_for_updates(&out, 1, Duration::from_secs(120));
+    (dir, cfg, out, port, child)
+}
+
 fn chunks_of(m: &BTreeMap<String, Counts>, reason: &str) -> u64 {
     m.get(reason).map_or(0, |c| c.chunks)
 }
@@ -648,13 +661,8 @@ fn garbage_on_the_trajectory_key_is_dropped_and_counted_and_an_actor_or_discrimi
     use mag_protocol::message::{Ledger, TrajectoryChunk};
     use mag_protocol::transport::{self, Publisher};
 
-    let dir = scratch("garbage");
-    let cfg = config(&dir, 30_000);
-    let out = dir.join("run");
     let run = "garbage";
-    let port = free_port();
-    let child = train(&cfg, &out, 2, &["--run", run, "--port", &port.to_string()]);
-    wait_for_updates(&out, 1, Duration::from_secs(120));
+    let (dir, cfg, out, port, child) = train_on_port(run, 30_000);
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
     rt.block_on(async {
         let (session, keys, books) = intruder(run, port).await;
@@ -759,14 +767,9 @@ fn chunks_with_forged_headers_and_a_flood_of_fresh_incarnations_are_refused_by_r
     use mag_protocol::message::TrajectoryChunk;
     use mag_protocol::transport::{self, Publisher};
 
-    let dir = scratch("forged");
-    // Long enough to outlast the flood on a loaded machine: the books are read while it runs.
-    let cfg = config(&dir, 100_000);
-    let out = dir.join("run");
     let run = "forged";
-    let port = free_port();
-    let child = train(&cfg, &out, 2, &["--run", run, "--port", &port.to_string()]);
-    wait_for_updates(&out, 1, Duration::from_secs(120));
+    // Long enough to outlast the flood on a loaded machine: the books are read while it runs.
+    let (_, _, out, port, child) = train_on_port(run, 100_000);
     let learner = find_process(&["learner", "--run", run]).expect("the learner is running");
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
     let (rss, doc) = rt.block_on(async {
