@@ -1,13 +1,14 @@
 """Stable-Baselines3 PPO on a mag scene through ``mag_auv``'s vector environment, then the
 tracking test of the trained policy from Python (the scene's test starts, 2000-step episodes).
 
-    python examples/sb3_ppo.py [--scene scene1] [--steps 100000] [--seed 1] [--envs 1] [--json OUT]
+    python examples/sb3_ppo.py [--scene scene1] [--steps 100000] [--seed 1] [--envs 1] [--tuned] [--json OUT]
 
 The settings are those of mag's ``configs/runs/ppo-scene1.toml`` as resolved (2 x 256 swish
 networks, buffer 2048 steps, minibatch 128, 20 epochs, lr 1e-4, gamma 0.9, lambda 0.95, clip 0.2,
 entropy 5e-3, value coefficient 0.5, observations normalised and clipped at 5, no gradient
 clipping); SB3 has no linear schedule of epsilon and beta, no per-dimension ratio clipping and no
-KL stop, so those differ.
+KL stop, so those differ. ``--tuned`` takes ``configs/runs/ppo-tuned-scene1.toml``'s instead (gamma
+0.99, lr 3e-4, 10 epochs, and 8 environments unless ``--envs`` says otherwise).
 """
 
 import argparse
@@ -91,8 +92,12 @@ def main():
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--envs", type=int, default=1)
     p.add_argument("--test-episodes", type=int, default=10)
+    p.add_argument("--tuned", action="store_true", help="the settings of ppo-tuned-scene1.toml")
     p.add_argument("--json", help="write the figures to this file")
     a = p.parse_args()
+    if a.tuned and a.envs == 1:
+        a.envs = 8
+    gamma, learning_rate, epochs = (0.99, 3e-4, 10) if a.tuned else (0.9, 1e-4, 20)
     torch.set_num_threads(1)
     env = VecNormalize(Sb3VecEnv(a.envs, scene=a.scene), norm_obs=True, norm_reward=False, clip_obs=5.0)
     env.seed(a.seed)
@@ -101,9 +106,9 @@ def main():
         env,
         n_steps=2048 // a.envs,
         batch_size=128,
-        n_epochs=20,
-        learning_rate=1e-4,
-        gamma=0.9,
+        n_epochs=epochs,
+        learning_rate=learning_rate,
+        gamma=gamma,
         gae_lambda=0.95,
         clip_range=0.2,
         ent_coef=5e-3,
@@ -114,7 +119,7 @@ def main():
         device="cpu",
         verbose=0,
     )
-    train_and_test(model, env, a, "stable-baselines3 PPO")
+    train_and_test(model, env, a, "stable-baselines3 PPO" + (" (tuned)" if a.tuned else ""))
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ use documented::DocumentedFields;
 use mag_discriminator::config::{GailConfig, VailConfig};
 use mag_learner::config::{MemoryConfig, NetConfig, PpoConfig, SacConfig};
 
-use crate::run_config::{Overrides, RunConfig};
+use crate::run_config::{EvalConfig, Overrides, RunConfig};
 use crate::setting::Setting;
 
 #[derive(Args, Debug)]
@@ -37,6 +37,7 @@ pub fn field_doc(path: &[&str]) -> Option<&'static str> {
         }
         ["ppo", "memory", f] => MemoryConfig::get_field_docs(f).ok(),
         ["gail", "vail", f] => VailConfig::get_field_docs(f).ok(),
+        ["eval", f] => EvalConfig::get_field_docs(f).ok(),
         ["ppo", f] => PpoConfig::get_field_docs(f).ok(),
         ["sac", f] => SacConfig::get_field_docs(f).ok(),
         ["gail", f] => GailConfig::get_field_docs(f).ok(),

@@ -33,7 +33,7 @@ pub struct EvalArgs {
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Start distribution of the episodes instead of the scene's `test_start` (`far`, `near`,
-    /// `mixed`): `--start near --episodes 1 --steps 2000` is the paper-style test.
+    /// `mixed`): `--start near --episodes 10 --steps 2000` is the paper-style test.
     #[arg(long)]
     start: Option<Start>,
     /// Write the report as JSON to this file.
@@ -329,18 +329,22 @@ mod tests {
     }
 
     #[test]
-    fn the_paper_style_test_is_one_2000_step_simulation_from_a_near_start() {
+    fn the_paper_style_test_is_ten_2000_step_simulations_from_near_starts() {
         let scene = Scene::load("scene1").unwrap();
         let cfg = scene.auv().unwrap();
         let mut expert = Expert::new(cfg);
         let (report, trace) = paper_style(cfg, scene.config_hash(), &mut expert, 11).unwrap();
-        assert_eq!((report.episodes, report.steps_per_episode, report.start), (1, 2000, Start::Near));
+        assert_eq!((report.episodes, report.steps_per_episode, report.start), (10, 2000, Start::Near));
+        assert_eq!(report.per_episode.len(), 10);
+        assert_eq!(report.pooled.steps, 10 * 2000);
         assert_eq!(trace.distance.len(), 2000);
         // It starts 3 m behind the target at its speed: the approach takes seconds (from far
         // starts the expert's first capture comes after 220-770 steps).
         assert!(trace.distance[0] < 3.1, "{}", trace.distance[0]);
-        let first = report.per_episode[0].first_capture_step.expect("the expert captures from a near start");
-        assert!(first < 400, "first capture at step {first}");
+        for e in &report.per_episode {
+            let first = e.first_capture_step.expect("the expert captures from a near start");
+            assert!(first < 400, "first capture at step {first}");
+        }
         let far = EvalSettings { episodes: 1, steps: 2000, seed: 11 };
         let (from_far, _) = evaluate(cfg, scene.config_hash(), &mut Expert::new(cfg), None, far).unwrap();
         assert_eq!(from_far.start, Start::Far, "the tracking test keeps the scene's test_start");

@@ -101,21 +101,23 @@ pub fn learn(
             } else {
                 None
             };
-            train(cfg, envs, expert, &run_dir, bar)?
+            train(cfg, scene, envs, expert, &run_dir, bar)?
         }
         Scene::Pendulum(pc) => {
             anyhow::ensure!(!cfg.algorithm.uses_gail(), "pendulum has no expert: use ppo or sac");
             let envs = (0..k).map(|_| Pendulum::new(pc.clone())).collect();
-            train(cfg, envs, None, &run_dir, bar)?
+            train(cfg, scene, envs, None, &run_dir, bar)?
         }
     };
     run_end::conclude(&run_dir, cfg, scene, summary, test.map(|t| (t, policy)))
 }
 
-/// Trains to `cfg.steps`, writing metrics, checkpoints and the policy; returns the policy and
+/// Trains to `cfg.steps`, writing metrics, checkpoints, the policy and (with `[eval] every`)
+/// the periodic evaluations and the best policy; returns the policy and
 /// the run's summary without its evaluation.
 fn train<E: Env>(
     cfg: &RunConfig,
+    scene: &Scene,
     envs: Vec<E>,
     expert: Option<ExpertSet>,
     run_dir: &RunDir,
@@ -123,6 +125,7 @@ fn train<E: Env>(
 ) -> anyhow::Result<(PolicySnapshot, RunSummary)> {
     let ckdir = run_dir.checkpoints(cfg.trainer().method.kind());
     let mut run = SyncRun::new(cfg, envs, expert, Some(ckdir))?;
+    run.attach_validation(cfg, scene, run_dir)?;
     let resumed_at = Some(run.env_steps()).filter(|s| *s > 0);
     let (learner_tb, disc_tb) = (run_dir.tensorboard("learner"), run_dir.tensorboard("discriminator"));
     let mut metrics =

@@ -7,9 +7,10 @@
 //! - shared pieces: [`policy`] (a policy named on the command line), [`demo`] (demonstrations),
 //!   [`plot`], [`table`], [`progress`];
 //! - the drivers of a run: [`run_end`] (its start and end, for both), [`sync_run`] and [`learn`]
-//!   (`mag learn`, in one process), [`runtime`] (the processes and `mag train`, their supervisor);
-//! - what builds on runs: [`experiment`] (the paper's suites and report), [`eval`], [`inspect`],
-//!   [`certs`], [`bench`].
+//!   (`mag learn`, in one process, with [`validation`], its periodic evaluations), [`runtime`]
+//!   (the processes and `mag train`, their supervisor);
+//! - what builds on runs: [`experiment`] (the paper's suites and report), [`eval`],
+//!   [`scene_sweep`], [`inspect`], [`certs`], [`bench`].
 
 pub mod bench;
 pub mod certs;
@@ -27,8 +28,10 @@ pub mod progress;
 pub mod run_config;
 pub mod run_end;
 pub mod runtime;
+pub mod scene_sweep;
 pub mod setting;
 pub mod summary;
 pub mod sync_run;
 pub mod table;
 pub mod trace;
+pub mod validation;

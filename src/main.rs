@@ -3,7 +3,9 @@
 //! message and a non-zero exit.
 
 use clap::{Parser, Subcommand};
-use mag::{bench, certs, config_doc, demo, eval, experiment, inspect, learn, onnx, progress, runtime};
+use mag::{
+    bench, certs, config_doc, demo, eval, experiment, inspect, learn, onnx, progress, runtime, scene_sweep,
+};
 
 /// Multi-agent GAIL for AUV target tracking.
 #[derive(Parser, Debug)]
@@ -19,6 +21,9 @@ enum Command {
     Demo(demo::DemoArgs),
     /// Run the paper's Monte Carlo tracking test on a policy.
     Eval(eval::EvalArgs),
+    /// The expert's tracking test over current speeds and target noise levels: how strong a
+    /// scene's disturbance may be for a controller to hold the target.
+    SceneSweep(scene_sweep::SweepArgs),
     /// Check a demonstration file and summarise it.
     Inspect(inspect::InspectArgs),
     /// Train in one process, synchronously (no Zenoh): reproducible, resumable.
@@ -83,6 +88,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::SceneSweep(a) => scene_sweep::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::Learn(a) => learn::run(a),
         Command::Experiment(a) => experiment::run(a),

@@ -78,7 +78,7 @@ where
         .x_label_area_size(36)
         .y_label_area_size(56)
         .build_cartesian_2d(x0..x1.max(x0 + 1e-3), (y0 - pad)..(y1 + pad))?;
-    chart.configure_mesh().x_desc(x_label).y_desc(y_label).draw()?;
+    chart.configure_mesh().x_desc(x_label).y_desc(y_label).x_label_formatter(&tick).draw()?;
     for s in series {
         let color = s.color;
         chart
@@ -88,6 +88,16 @@ where
     }
     chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw()?;
     Ok(())
+}
+
+/// An axis tick: thousands as "250k" (env steps would otherwise run into each other), other
+/// values to three decimals without trailing zeros.
+fn tick(v: &f32) -> String {
+    if v.abs() >= 10_000.0 {
+        format!("{:.0}k", v / 1000.0)
+    } else {
+        format!("{}", (v * 1000.0).round() / 1000.0)
+    }
 }
 
 pub const AUV: RGBColor = RGBColor(31, 119, 180);

@@ -109,6 +109,30 @@ pub struct RunConfig {
     /// SAC hyperparameters.
     #[serde(default)]
     pub sac: SacConfig,
+    /// Periodic evaluation during training, which keeps the best policy (`mag learn`).
+    #[serde(default)]
+    pub eval: EvalConfig,
+}
+
+/// The `[eval]` section: every `every` updates the policy is tested from the scene's test starts
+/// on validation seeds (never those of the final test) and the best so far is kept as
+/// `policy-best.magpol` beside the last, as rl-zoo's evaluation callback does.
+#[derive(documented::DocumentedFields, Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalConfig {
+    /// Updates between two evaluations (SAC: thousands of updates, as `checkpoint_every`); 0
+    /// turns them off. Default 0.
+    pub every: u64,
+    /// Episodes of each evaluation (AUV scenes: from the scene's `test_start`). Default 5.
+    pub episodes: u32,
+    /// Steps per evaluation episode (AUV scenes; Pendulum runs its own length). Default 1000.
+    pub steps: u32,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self { every: 0, episodes: 5, steps: 1000 }
+    }
 }
 
 fn default_scene() -> String {
@@ -198,6 +222,10 @@ impl RunConfig {
         anyhow::ensure!((1..=1024).contains(&self.envs), "envs: {} is not in 1..=1024", self.envs);
         anyhow::ensure!((1..=256).contains(&self.actors), "actors: {} is not in 1..=256", self.actors);
         anyhow::ensure!(self.checkpoint_every >= 1, "checkpoint_every: must be at least 1");
+        anyhow::ensure!(
+            self.eval.every == 0 || (self.eval.episodes >= 1 && self.eval.steps >= 1),
+            "eval: episodes and steps must be at least 1 when every is set"
+        );
         if self.algorithm.on_policy() {
             self.ppo.validate("ppo")?;
             anyhow::ensure!(

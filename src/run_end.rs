@@ -4,15 +4,15 @@
 
 use anyhow::Context;
 use mag_protocol::run_dir::{self, RunDir};
-use mag_protocol::snapshot::{PolicySnapshot, Scratch};
+use mag_protocol::snapshot::PolicySnapshot;
 use mag_protocol::stats::Spread;
-use mag_sim::env::Env;
 use mag_sim::eval::{EvalReport, EvalSettings, Trace, evaluate, paper_style};
 use mag_sim::pendulum::Pendulum;
 use mag_sim::scene::Scene;
+use mag_sim::snapshot_policy::deterministic_returns;
 
 use crate::run_config::RunConfig;
-use crate::summary::{Evaluation, RunSummary};
+use crate::summary::{BestPolicy, Check, Evaluation, RunSummary};
 
 /// The final test of a run's policy: `episodes` episodes of `steps` steps (AUV scenes; Pendulum
 /// runs its own episode length) from the run's evaluation seed (`mag_protocol::seeds::evaluation`).
@@ -41,29 +41,79 @@ pub fn conclude(
 ) -> anyhow::Result<(RunSummary, Option<Trace>)> {
     let seed = mag_protocol::seeds::evaluation(cfg.seed);
     let mut trace = None;
-    match (scene, test) {
-        (_, None) => {}
-        (Scene::Auv(_), Some((t, policy))) => {
-            let tests = auv_tests(scene, policy, t.episodes, t.steps, seed)?;
-            summary.set_tests(tests.tracking, tests.paper_style);
-            trace = Some(tests.first);
-        }
-        (Scene::Pendulum(pc), Some((t, policy))) => {
-            let returns = deterministic_returns(&policy, Pendulum::new(pc.clone()), t.episodes, seed)?;
-            let s = Spread::of(returns.iter().copied());
-            println!("evaluation: mean return {:.1} over {} episodes", s.mean, returns.len());
-            summary.evaluation = Some(Evaluation::Returns { episodes: returns.len(), returns: s });
+    if let Some((t, policy)) = test {
+        let tests = test_policy(scene, policy, t, seed)?;
+        summary.evaluation = Some(tests.evaluation);
+        summary.paper_style = tests.paper_style.map(Box::new);
+        trace = tests.first;
+        if let Some(best) = best_of(run_dir, cfg)? {
+            tracing::info!("the best policy of the periodic evaluations (update {}):", best.0.updates);
+            let tests = test_policy(scene, best.1, t, seed)?;
+            summary.best = Some(Box::new(BestPolicy {
+                check: best.0,
+                evaluation: tests.evaluation,
+                paper_style: tests.paper_style,
+            }));
         }
     }
     run_dir::write_json(&run_dir.summary(), &summary)?;
     Ok((summary, trace))
 }
 
+/// The best policy of the periodic evaluations and their row that chose it, when the run had
+/// them.
+fn best_of(run_dir: &RunDir, cfg: &RunConfig) -> anyhow::Result<Option<(Check, PolicySnapshot)>> {
+    let (file, rows) = (run_dir.best_policy(), run_dir.validation());
+    if cfg.eval.every == 0 || !file.exists() || !rows.exists() {
+        return Ok(None);
+    }
+    let Some(row) = crate::validation::read(&rows)?.into_iter().rfind(|r| r.best == 1) else {
+        return Ok(None);
+    };
+    Ok(Some((row.check(), PolicySnapshot::load(&file)?)))
+}
+
+/// A policy's final tests: in AUV scenes the tracking test, the paper-style test and the first
+/// tracking episode's trace; in Pendulum the deterministic returns.
+struct PolicyTests {
+    evaluation: Evaluation,
+    paper_style: Option<EvalReport>,
+    first: Option<Trace>,
+}
+
+fn test_policy(
+    scene: &Scene,
+    policy: PolicySnapshot,
+    t: FinalTest,
+    seed: u64,
+) -> anyhow::Result<PolicyTests> {
+    Ok(match scene {
+        Scene::Auv(_) => {
+            let tests = auv_tests(scene, policy, t.episodes, t.steps, seed)?;
+            PolicyTests {
+                evaluation: Evaluation::Tracking(Box::new(tests.tracking)),
+                paper_style: Some(tests.paper_style),
+                first: Some(tests.first),
+            }
+        }
+        Scene::Pendulum(pc) => {
+            let returns = deterministic_returns(&policy, Pendulum::new(pc.clone()), t.episodes, seed)?;
+            let s = Spread::of(returns.iter().copied());
+            println!("evaluation: mean return {:.1} over {} episodes", s.mean, returns.len());
+            PolicyTests {
+                evaluation: Evaluation::Returns { episodes: returns.len(), returns: s },
+                paper_style: None,
+                first: None,
+            }
+        }
+    })
+}
+
 /// The tests of a trained policy in an AUV scene.
 struct AuvTests {
     /// The Monte Carlo tracking test, from the scene's own starts.
     tracking: EvalReport,
-    /// The paper's test: one 2000-step simulation started near the target.
+    /// The paper-style test: ten 2000-step simulations started near the target.
     paper_style: EvalReport,
     /// The first episode of the tracking test, step by step.
     first: Trace,
@@ -103,33 +153,4 @@ fn auv_tests(
     let p = &paper_style.pooled.tracking;
     tracing::info!("paper-style test: d {:.3} m, Var_d {:.3}", p.mean_distance, p.var_distance);
     Ok(AuvTests { tracking, paper_style, first: traces.swap_remove(0) })
-}
-
-/// Returns of the deterministic policy over `episodes` episodes.
-fn deterministic_returns<E: Env>(
-    policy: &PolicySnapshot,
-    mut env: E,
-    episodes: u32,
-    seed: u64,
-) -> anyhow::Result<Vec<f64>> {
-    let mut obs = vec![0.0; env.obs_dim()];
-    let mut act = vec![0.0; env.act_dim()];
-    let mut scratch = Scratch::default();
-    let mut returns = Vec::new();
-    let mut memory = vec![0.0; policy.memory_size()];
-    for i in 0..episodes {
-        env.reset(mag_sim::env::episode_seed(seed, 0, u64::from(i)), &mut obs)?;
-        memory.fill(0.0);
-        let mut ret = 0.0;
-        loop {
-            policy.mean_action(&obs, &mut memory, &mut act, &mut scratch);
-            let s = env.step(&act, &mut obs)?;
-            ret += f64::from(s.reward);
-            if s.done() {
-                break;
-            }
-        }
-        returns.push(ret);
-    }
-    Ok(returns)
 }

@@ -3,7 +3,7 @@
 
 use mag_learner::trainer::TrainingSummary;
 use mag_protocol::books::BooksReport;
-use mag_protocol::stats::Spread;
+use mag_protocol::stats::{Spread, null_as_nan};
 use mag_sim::eval::EvalReport;
 use serde::{Deserialize, Serialize};
 
@@ -20,10 +20,14 @@ pub struct RunSummary {
     /// The final test of the trained policy; none when it was skipped.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub evaluation: Option<Evaluation>,
-    /// The paper-style test of the trained policy (AUV scenes): one 2000-step simulation
-    /// started near the target.
+    /// The paper-style test of the trained policy (AUV scenes): ten 2000-step simulations
+    /// started near the target, pooled.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub paper_style: Option<Box<EvalReport>>,
+    /// The best policy of the periodic evaluations (`[eval] every`), with the same final tests
+    /// on the same seeds as the last policy's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best: Option<Box<BestPolicy>>,
     /// What the processes of a distributed run (`mag train`) did.
     #[serde(flatten)]
     pub runtime: Option<RuntimeReport>,
@@ -38,14 +42,9 @@ impl RunSummary {
             training,
             evaluation: None,
             paper_style: None,
+            best: None,
             runtime: None,
         }
-    }
-
-    /// Records the tracking test and the paper-style test of an AUV run.
-    pub fn set_tests(&mut self, tracking: EvalReport, paper_style: EvalReport) {
-        self.evaluation = Some(Evaluation::Tracking(Box::new(tracking)));
-        self.paper_style = Some(Box::new(paper_style));
     }
 
     /// The pooled tracking test, when the run had one.
@@ -68,6 +67,43 @@ pub enum Evaluation {
         #[serde(rename = "return")]
         returns: Spread,
     },
+}
+
+/// One periodic evaluation of a run's policy (`[eval]`, `crate::validation`).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Check {
+    pub updates: u64,
+    pub env_steps: u64,
+    /// Higher is better: in AUV scenes minus the mean distance to the target over every step of
+    /// the episodes (m, the tracking test's d, which a policy that loses the target after a
+    /// capture pays for); elsewhere the mean return.
+    pub score: f64,
+    /// Fraction of episodes with a capture (AUV scenes; NaN elsewhere, null in JSON).
+    #[serde(deserialize_with = "null_as_nan")]
+    pub capture_rate: f64,
+    /// Mean distance from each episode's first capture on (m; NaN without a capture).
+    #[serde(deserialize_with = "null_as_nan")]
+    pub after_capture_d: f64,
+}
+
+/// The policy kept as best by the periodic evaluations, and its final tests.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BestPolicy {
+    /// The periodic evaluation that chose it.
+    pub check: Check,
+    pub evaluation: Evaluation,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub paper_style: Option<EvalReport>,
+}
+
+impl BestPolicy {
+    /// Its tracking test, in AUV scenes.
+    pub fn tracking(&self) -> Option<&EvalReport> {
+        match &self.evaluation {
+            Evaluation::Tracking(r) => Some(r),
+            Evaluation::Returns { .. } => None,
+        }
+    }
 }
 
 /// The processes of a `mag train` run.
@@ -129,6 +165,7 @@ mod tests {
             .unwrap(),
             evaluation: None,
             paper_style: None,
+            best: None,
             runtime: Some(RuntimeReport {
                 accounting: BooksReport::of(&books),
                 actor_reports: Default::default(),

@@ -25,6 +25,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::run_config::RunConfig;
+use crate::validation::{self, Validation};
 
 /// Prefix of the discriminator's sections inside a run checkpoint (saved with the trainer, so
 /// that both resume from the same update).
@@ -49,6 +50,10 @@ pub struct SyncRun<E: Env> {
     acting: Acting,
     state: RunState,
     checkpoints: Option<CheckpointDir>,
+    /// The periodic evaluations (`[eval] every`), once attached.
+    validation: Option<Validation>,
+    /// Their state in the checkpoint resumed from, until they are attached.
+    resumed_validation: Option<validation::State>,
 }
 
 /// The discriminator's sections of a run checkpoint, as a checkpoint of its own.
@@ -126,6 +131,17 @@ impl<E: Env> SyncRun<E> {
                 (VecEnv::new(envs, cfg.seed)?, state)
             }
         };
+        let resumed_validation = match resumed
+            .as_ref()
+            .and_then(|ck| ck.sections.iter().find(|(n, _)| n == validation::SECTION))
+        {
+            Some((_, bytes)) => Some(
+                bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+                    .with_context(|| format!("checkpoint section '{}'", validation::SECTION))?
+                    .0,
+            ),
+            None => None,
+        };
         let policy = trainer.snapshot()?;
         let memory = match resumed.as_ref().and_then(|ck| ck.sections.iter().find(|(n, _)| n == "memory")) {
             Some((_, bytes)) => {
@@ -154,7 +170,27 @@ impl<E: Env> SyncRun<E> {
             venv,
             state,
             checkpoints,
+            validation: None,
+            resumed_validation,
         })
+    }
+
+    /// Evaluates the policy every `[eval] every` updates from now on, going on from the
+    /// evaluations of the checkpoint the run resumed from; writes into `run_dir`.
+    pub fn attach_validation(
+        &mut self,
+        cfg: &RunConfig,
+        scene: &mag_sim::scene::Scene,
+        run_dir: &mag_protocol::run_dir::RunDir,
+    ) -> anyhow::Result<()> {
+        let resumed = self.resumed_validation.take();
+        self.validation = Validation::new(cfg, scene, run_dir, resumed, self.trainer.learner().updates())?;
+        Ok(())
+    }
+
+    /// The periodic evaluations, when attached.
+    pub fn validation(&self) -> Option<&Validation> {
+        self.validation.as_ref()
     }
 
     pub fn trainer(&self) -> &Trainer {
@@ -207,6 +243,9 @@ impl<E: Env> SyncRun<E> {
             self.policy = self.trainer.snapshot()?;
         }
         let Outcome::Updated(record) = outcome else { return Ok(None) };
+        if let Some(v) = self.validation.as_mut().filter(|v| v.due(record.updates)) {
+            v.check(record.updates, record.env_steps, &self.policy)?;
+        }
         if record.checkpoint_due {
             self.save_checkpoint()?;
         }
@@ -255,6 +294,13 @@ impl<E: Env> SyncRun<E> {
             bincode::serde::encode_to_vec(self.acting.memory(), bincode::config::standard())
                 .context("encoding the memories")?,
         ));
+        if let Some(v) = &self.validation {
+            ck.sections.push((
+                validation::SECTION.into(),
+                bincode::serde::encode_to_vec(v.state(), bincode::config::standard())
+                    .context("encoding the periodic evaluations")?,
+            ));
+        }
         Ok(Some(dir.save(&ck)?))
     }
 }
@@ -333,6 +379,51 @@ mod tests {
             assert_eq!(resumed.trainer().episodes(), straight.trainer().episodes());
             std::fs::remove_dir_all(&dir).unwrap();
         }
+    }
+
+    /// Evaluations fall every `every` updates, the best is kept, and a run resumed from a
+    /// checkpoint taken between two evaluations ends with the rows and the best policy of the
+    /// uninterrupted run (the crashed run's later rows dropped, the best restored).
+    #[test]
+    fn periodic_evaluations_keep_the_best_policy_and_a_resumed_run_keeps_the_same() {
+        use mag_protocol::run_dir::RunDir;
+        let mut cfg = small_ppo();
+        cfg.eval = crate::run_config::EvalConfig { every: 2, episodes: 2, steps: 1 };
+        let scene = mag_sim::scene::Scene::load("pendulum").unwrap();
+        let start = |dir: &std::path::Path| {
+            let run_dir = RunDir::new(dir);
+            run_dir.create().unwrap();
+            let mut run = SyncRun::new(&cfg, pendulums(2), None, Some(ckdir(dir, &cfg))).unwrap();
+            run.attach_validation(&cfg, &scene, &run_dir).unwrap();
+            (run, run_dir)
+        };
+        let straight_dir = tmp("validation-straight");
+        let (mut straight, straight_files) = start(&straight_dir);
+        run_updates(&mut straight, 6);
+        let rows = validation::read(&straight_files.validation()).unwrap();
+        assert_eq!(rows.iter().map(|r| r.updates).collect::<Vec<_>>(), [2, 4, 6]);
+        let top = rows.iter().map(|r| r.score).fold(f64::NEG_INFINITY, f64::max);
+        let best = straight.validation().unwrap().best().unwrap();
+        assert_eq!(best.score, top);
+        let marked: Vec<u64> = rows.iter().filter(|r| r.best == 1).map(|r| r.updates).collect();
+        assert_eq!(marked.last(), Some(&best.updates), "the last row marked best is the best");
+        let kept = PolicySnapshot::load(&straight_files.best_policy()).unwrap();
+        assert_eq!(&kept, &straight.validation().unwrap().state().best.as_ref().unwrap().1);
+
+        let dir = tmp("validation-resumed");
+        let (mut first, _) = start(&dir);
+        run_updates(&mut first, 5); // evaluated at 2 and 4, checkpoint after 3
+        drop(first);
+        let (mut resumed, files) = start(&dir);
+        assert_eq!(resumed.trainer().learner().updates(), 3);
+        let rows_now = validation::read(&files.validation()).unwrap();
+        assert_eq!(rows_now.iter().map(|r| r.updates).collect::<Vec<_>>(), [2], "row 4 was lost work");
+        run_updates(&mut resumed, 6);
+        let text = |f: &RunDir| std::fs::read_to_string(f.validation()).unwrap();
+        assert_eq!(text(&files), text(&straight_files), "the same rows (NaN where Pendulum has no capture)");
+        assert_eq!(PolicySnapshot::load(&files.best_policy()).unwrap(), kept);
+        std::fs::remove_dir_all(&straight_dir).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

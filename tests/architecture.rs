@@ -157,8 +157,8 @@ fn assert_links_none_of_the_runtime(package: &str) {
 const LAYERS: [&[&str]; 4] = [
     &["setting", "run_config", "summary", "ledger", "trace"],
     &["config_doc", "policy", "demo", "plot", "table", "progress"],
-    &["run_end", "sync_run", "learn", "runtime"],
-    &["experiment", "eval", "inspect", "certs", "bench", "onnx"],
+    &["run_end", "validation", "sync_run", "learn", "runtime"],
+    &["experiment", "eval", "scene_sweep", "inspect", "certs", "bench", "onnx"],
 ];
 
 #[test]

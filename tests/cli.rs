@@ -402,6 +402,65 @@ fn set_overrides_are_recorded_shown_and_a_run_folder_is_evaluated_in_its_scene()
     assert!(!none.status.success() && text(&none).contains("nothing"), "{}", text(&none));
 }
 
+/// `[eval] every`: a run evaluates its policy on the cadence, keeps the best beside the last,
+/// and its summary holds the best policy's final tests; a cadence without episodes is refused.
+#[test]
+fn a_run_with_periodic_evaluations_keeps_and_tests_its_best_policy() {
+    let dir = scratch("best");
+    let out = dir.join("run");
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/runs/ppo-scene1.toml");
+    let learn = |extra: &[&str], out: &Path| {
+        let mut args = vec![
+            "learn",
+            "--config",
+            cfg,
+            "--steps",
+            "1024",
+            "--set",
+            "ppo.buffer_size=256",
+            "--set",
+            "ppo.policy.hidden=[16, 8]",
+            "--eval-episodes",
+            "1",
+            "--eval-steps",
+            "200",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        mag(&args)
+    };
+    let o = learn(&["--set", "eval.every=2", "--set", "eval.episodes=1", "--set", "eval.steps=100"], &out);
+    assert!(o.status.success(), "{}", text(&o));
+    let rows = std::fs::read_to_string(out.join("validation.csv")).unwrap();
+    let updates: Vec<&str> = rows.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(updates, ["2", "4"], "{rows}");
+    assert!(out.join("policy-best.magpol").exists() && out.join("policy.magpol").exists());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let text_of = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    let typed: mag::summary::RunSummary = serde_json::from_str(&text_of)
+        .unwrap_or_else(|e| panic!("summary.json reads back (a NaN written as null included): {e}"));
+    assert!(typed.best.is_some());
+    let best = &summary["best"];
+    assert!(["2", "4"].contains(&best["check"]["updates"].to_string().as_str()), "{best}");
+    assert_eq!(best["evaluation"]["episodes"], 1, "{best}");
+    assert_eq!(best["paper_style"]["episodes"], 10, "{best}");
+    let e = mag(&[
+        "eval",
+        "--policy",
+        out.join("policy-best.magpol").to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--steps",
+        "20",
+    ]);
+    assert!(e.status.success(), "{}", text(&e));
+
+    let bad = learn(&["--set", "eval.every=2", "--set", "eval.episodes=0"], &dir.join("bad"));
+    assert!(!bad.status.success() && text(&bad).contains("eval"), "{}", text(&bad));
+}
+
 #[test]
 fn export_refuses_a_missing_or_damaged_policy_file_naming_it() {
     let dir = scratch("export");

@@ -23,10 +23,10 @@ fn scratch(name: &str) -> PathBuf {
 fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
     let out = scratch("quick");
     let o = out.to_str().unwrap();
-    let first = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--out", o]);
+    let first = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--memory", "--out", o]);
     assert!(first.status.success(), "{}", text(&first));
     // 3 expert tests, 3 demonstration recordings (one per scene), 12 long runs, 6 short runs, 3
-    // long runs of MAG with memory.
+    // long runs of MAG with memory (`--memory`).
     assert!(text(&first).contains("27 jobs, 0 already done, 27 to run"), "{}", text(&first));
     // GAIL and MAG at both lengths learn from the one recording of their scene and seed.
     for scene in ["scene1", "scene2", "scene3"] {
@@ -53,8 +53,23 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
         "## Memory: MAG with the paper's LSTM",
         "| | MAG | MAG with memory | Expert |",
         "## Departures from the paper",
+        "## Sample efficiency",
+        "This report was written at commit",
+        "--suite quick --seeds 1 --memory",
     ] {
         assert!(report.contains(part), "report.md lacks {part:?}:\n{report}");
+    }
+    let claims: Vec<&str> = report
+        .lines()
+        .skip_while(|l| !l.starts_with("## Which of the paper's claims"))
+        .skip(1)
+        .take_while(|l| !l.starts_with("## "))
+        .filter(|l| l.starts_with("- "))
+        .collect();
+    assert!(!claims.is_empty(), "{report}");
+    for c in &claims {
+        let verdict = ["held", "did not hold", "not separated"].iter().any(|v| c.contains(v));
+        assert!(c.contains(" [") && verdict, "no interval or verdict: {c}");
     }
     let figures: Vec<&str> =
         report.lines().filter_map(|l| l.strip_prefix("![")).filter_map(|l| l.split("](").nth(1)).collect();
@@ -69,7 +84,7 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
     // are recorded again before the run that reads them.
     std::fs::remove_file(out.join("runs/mag-scene1-6k-seed1/summary.json")).unwrap();
     std::fs::remove_file(out.join("demos/scene1-seed1.magdemo")).unwrap();
-    let second = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--out", o]);
+    let second = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--memory", "--out", o]);
     assert!(second.status.success(), "{}", text(&second));
     assert!(text(&second).contains("27 jobs, 25 already done, 2 to run"), "{}", text(&second));
     assert!(text(&second).contains("[  1/2] demonstrations scene1 seed 1"), "{}", text(&second));
@@ -78,7 +93,7 @@ fn the_quick_suite_writes_the_report_and_resumes_without_redoing_runs() {
 
     // A finished suite without its demonstrations (as committed) records none and runs nothing.
     std::fs::remove_dir_all(out.join("demos")).unwrap();
-    let finished = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--out", o]);
+    let finished = mag(&["experiment", "--suite", "quick", "--seeds", "1", "--memory", "--out", o]);
     assert!(finished.status.success(), "{}", text(&finished));
     assert!(text(&finished).contains("27 jobs, 27 already done, 0 to run"), "{}", text(&finished));
     assert!(!out.join("demos").exists());
@@ -171,10 +186,16 @@ fn a_grid_trains_every_combination_and_seed_and_resumes() {
         2,
         "{md}"
     );
+    // What made it: the invocation that trained (its command and commit), and the commit now.
+    let made_by = |md: &str| md.lines().filter(|l| l.starts_with("- `") && l.contains("--grid")).count();
+    assert_eq!(made_by(&md), 1, "{md}");
+    assert!(md.contains(" at commit ") && md.contains("This report was written at commit"), "{md}");
     let recorded = std::fs::read_to_string(out.join("runs/001-seed2/config.toml")).unwrap();
     assert!(recorded.contains("learning_rate = 0.0003") && recorded.contains("steps = 512"), "{recorded}");
     let again = mag(&args);
     assert!(again.status.success() && text(&again).contains("4 runs, 0 to train"), "{}", text(&again));
+    let md = std::fs::read_to_string(out.join("grid.md")).unwrap();
+    assert_eq!(made_by(&md), 1, "a resumption that trained nothing is no invocation: {md}");
     write("[1e-2, 3e-4]");
     let changed = mag(&args);
     assert!(!changed.status.success() && text(&changed).contains("000-seed1"), "{}", text(&changed));

@@ -627,14 +627,19 @@ async fn books_until(
     done: impl Fn(&Accounting) -> bool,
 ) -> (Accounting, usize) {
     let t = Instant::now();
+    let mut last = None;
     loop {
-        assert!(t.elapsed() < Duration::from_secs(60), "the learner never booked {what}");
+        assert!(
+            t.elapsed() < Duration::from_secs(60),
+            "the learner never booked {what}; its last books: {last:#?}"
+        );
         let (_, doc) = tokio::time::timeout(Duration::from_secs(30), books.recv()).await.unwrap().unwrap();
         let Ok(doc) = doc else { continue };
         let a: Accounting = serde_json::from_value(doc["accounting"].clone()).unwrap();
         if done(&a) {
             return (a, doc.to_string().len());
         }
+        last = Some(a);
     }
 }
 
@@ -768,8 +773,9 @@ fn chunks_with_forged_headers_and_a_flood_of_fresh_incarnations_are_refused_by_r
     use mag_protocol::transport::{self, Publisher};
 
     let run = "forged";
-    // Long enough to outlast the flood on a loaded machine: the books are read while it runs.
-    let (_, _, out, port, child) = train_on_port(run, 100_000);
+    // Long enough to outlast the flood: the books are read while it runs (100 000 steps ended
+    // 18 s into the flood on an idle machine, before the learner had booked it).
+    let (_, _, out, port, child) = train_on_port(run, 300_000);
     let learner = find_process(&["learner", "--run", run]).expect("the learner is running");
     let rt = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
     let (rss, doc) = rt.block_on(async {
@@ -810,9 +816,10 @@ fn chunks_with_forged_headers_and_a_flood_of_fresh_incarnations_are_refused_by_r
             p.put(&TrajectoryChunk { incarnation: 1000 + i, ..valid.clone() }).await.unwrap();
         }
         let books = books_of(&session, &keys).await;
-        // Each flood chunk is refused unread by its incarnation, or shed if the queue was full.
+        // Each flood chunk is refused unread by its incarnation, or shed if the queue was full; the
+        // actors' own chunks shed beside them are booked lost once their streams go on (checked at the end).
         let (after, doc_after) =
-            books_until(&books, "the flood", |a| chunks_of(&a.foreign, "no_hello") + a.shed == flood).await;
+            books_until(&books, "the flood", |a| chunks_of(&a.foreign, "no_hello") + a.shed >= flood).await;
         let rss_after = rss_mib(learner);
         assert_eq!(after.streams, before.streams, "the flood opened streams: {after:#?}");
         assert!(!after.published_by_actor.contains_key(&77), "{after:#?}");
@@ -831,13 +838,17 @@ fn chunks_with_forged_headers_and_a_flood_of_fresh_incarnations_are_refused_by_r
     assert!(rss.1 < rss.0 + 16.0, "the learner grew from {:.1} to {:.1} MiB under the flood", rss.0, rss.1);
     // One reason more (no_hello), nothing per incarnation.
     assert!(doc.1 < doc.0 + 512, "the books document grew from {} to {} bytes", doc.0, doc.1);
-    finish(child, Duration::from_secs(240));
+    finish(child, Duration::from_secs(600));
     let s = summary(&out);
     assert!(s.training.finished, "{s:#?}");
-    assert!(s.training.policy_version < 100, "the forged version was taken: {s:#?}");
+    // About 150 updates of its own; the forged one was u64::MAX - 4.
+    assert!(s.training.policy_version < 1000, "the forged version was taken: {s:#?}");
     let books = &runtime(&s).accounting;
     assert_eq!(runtime(&s).restarts.learner, 0, "{s:#?}");
     assert_balanced(books);
+    let a = &books.accounting;
+    let genuine_shed = a.lost.chunks + a.lost_head.chunks + a.lost_tail.chunks;
+    assert_eq!(chunks_of(&a.foreign, "no_hello") + a.shed, 100_000 + genuine_shed, "{a:#?}");
     let learner_log = std::fs::read_to_string(out.join("logs/learner.log")).unwrap();
     for reason in ["policy_ahead", "overflow", "too_long", "no_hello"] {
         assert!(learner_log.contains(&format!("is not its own ({reason})")), "{reason}: {learner_log}");
@@ -1017,14 +1028,16 @@ impl Hosts {
         c.wait().unwrap();
     }
 
-    /// Waits for process `i` to exit on its own; its log is in the panic message if it does not.
-    fn wait(&mut self, i: u32, limit: Duration, log: &Path) -> std::process::ExitStatus {
+    /// Waits for process `i` to exit on its own with success; its status and log are in the panic
+    /// message if it does not.
+    fn wait_success(&mut self, i: u32, limit: Duration, log: &Path) {
         let t = Instant::now();
+        let text = || std::fs::read_to_string(log).unwrap_or_default();
         loop {
             if let Some(s) = self.children[i as usize].try_wait().unwrap() {
-                return s;
+                assert!(s.success(), "{} exited with {s}:\n{}", log.display(), text());
+                return;
             }
-            let text = || std::fs::read_to_string(log).unwrap_or_default();
             assert!(t.elapsed() < limit, "{} did not exit within {limit:?}:\n{}", log.display(), text());
             std::thread::sleep(Duration::from_millis(100));
         }
@@ -1115,6 +1128,9 @@ fn run_on_three_hosts_with(
         v.iter().map(String::as_str).collect()
     }
     hosts.start(0, &strs(&args(&["router", "--listen", &listen], Principal::Router)), &log("router"));
+    // As docs/distributed.md says: the router first. A peer started before the router listened
+    // never linked to the learner in one of two runs (zenoh 1.10's gossip), and waited for it.
+    wait_for_line(&log("router"), "listening on", Duration::from_secs(30));
     let router = format!("{scheme}/10.231.1.1:7447");
     let router = router.as_str();
     let learner_args =
@@ -1146,7 +1162,7 @@ fn run_on_three_hosts_with(
         hosts.signal(learner, nix::sys::signal::Signal::SIGTERM);
         hosts.signal(disc, nix::sys::signal::Signal::SIGTERM);
     }
-    assert!(hosts.wait(learner, Duration::from_secs(180), &log("learner")).success());
+    hosts.wait_success(learner, Duration::from_secs(180), &log("learner"));
     let s: TrainingSummary = json(&out.join("learner-summary.json"));
     if end == End::AtSteps {
         assert!(s.finished, "{s:#?}");
@@ -1157,7 +1173,7 @@ fn run_on_three_hosts_with(
     assert_balanced(&books);
     let mut reports = Vec::new();
     for (i, report, actor_log) in actors {
-        assert!(hosts.wait(i, Duration::from_secs(30), &actor_log).success());
+        hosts.wait_success(i, Duration::from_secs(30), &actor_log);
         let r: ActorReport = json(&report);
         assert!(r.published_steps > 0, "{r:#?}");
         reports.push(r);
@@ -1165,6 +1181,15 @@ fn run_on_three_hosts_with(
     // What the actors say they published is what the learner booked for each of them.
     assert_reports_agree(&books, &reports);
     Some(HostRun { dir, books })
+}
+
+/// Waits until the log at `path` holds `line`.
+fn wait_for_line(path: &Path, line: &str, limit: Duration) {
+    let t = Instant::now();
+    while !std::fs::read_to_string(path).unwrap_or_default().contains(line) {
+        assert!(t.elapsed() < limit, "{} has no '{line}' within {limit:?}", path.display());
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
 
 /// What a run on three hosts leaves: its log folder and the learner's books (`accounting.json`).
@@ -1429,7 +1454,10 @@ fn lossy_reset_partitioned_and_slow_links_crash_nothing_and_the_books_match() {
     }
     if let Some(r) = r {
         let books = &r.books.accounting;
-        assert!(books.undecodable.is_empty(), "{books:#?}");
+        // Once in five runs Zenoh delivered ten of the run's ledgers on `traj/*` and as many
+        // chunks on `ledger/*` as its links to the cut-off host were closed and made again: each
+        // was refused by its kind byte and its chunk booked lost. Nothing else may be undecodable.
+        assert!(books.undecodable.keys().all(|r| r == "wrong_kind"), "{books:#?}");
         assert!(books.invalid.is_empty(), "{books:#?}");
         let actor = std::fs::read_to_string(r.dir.join("actor-2.log")).unwrap();
         assert!(actor.contains("goes on as incarnation"), "the partitioned actor did not come back: {actor}");
@@ -1603,7 +1631,8 @@ fn chaos_leaves_the_books_matching_and_tracking_within_1_3_times_a_calm_run() {
 
 /// The compose run as docs/distributed.md documents it (`deploy/run.sh`), with the image built from
 /// this build's binary: one of three actor containers is killed (`docker kill`) once the learner
-/// has made two updates, with enough of the run left for its lease (10 s) to end. The run goes on
+/// has made two updates, with enough of the run left for its lease (10 s) to end (60 000 steps once
+/// ended within it on an idle machine, before the lease could be booked). The run goes on
 /// without it (its incarnation's lease ends and is booked), the learner finishes, and the command
 /// returns 0 with the books balanced.
 #[test]
@@ -1624,7 +1653,7 @@ fn a_compose_run_survives_a_killed_actor_container_and_the_documented_command_re
     let log = scratch("compose").join("run.log");
     let logged = std::fs::File::create(&log).unwrap();
     let compose = |cmd: &mut Command| {
-        cmd.env("MAG_RUN", &run).env("MAG_STEPS", "60000").env("COMPOSE_PROJECT_NAME", &project);
+        cmd.env("MAG_RUN", &run).env("MAG_STEPS", "150000").env("COMPOSE_PROJECT_NAME", &project);
     };
     let mut command = Command::new(repo.join("deploy/run.sh"));
     command.arg(&file).args(["--scale", "actor=3"]).stdout(logged.try_clone().unwrap()).stderr(logged);
@@ -1649,7 +1678,7 @@ fn a_compose_run_survives_a_killed_actor_container_and_the_documented_command_re
     let text = std::fs::read_to_string(&log).unwrap();
     assert!(status.success(), "deploy/run.sh returned {status}:\n{text}");
     let s: TrainingSummary = json(&out.join("learner-summary.json"));
-    assert!(s.finished && s.env_steps >= 60_000, "{s:#?}");
+    assert!(s.finished && s.env_steps >= 150_000, "{s:#?}");
     let books: BooksReport = json(&out.join("accounting.json"));
     assert_balanced(&books);
     assert!(books.accounting.leases_expired >= 1, "the killed actor's lease never ended: {books:#?}");

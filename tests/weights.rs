@@ -37,8 +37,8 @@ fn mag_learn_reaches_the_recorded_weights_for_a_fixed_seed() {
     // and updates).
     let memory = "\n[ppo.memory]\nsize = 32\nsequence_length = 16\n";
     let runs = [
-        ("mag", config(&dir, "mag-scene1.toml", ""), 4096, 0x1ad3_04c2_82f2_c28a),
-        ("ppo-gsde", config(&dir, "ppo-pendulum-gsde.toml", ""), 4096, 0x48af_6bbe_bd3d_c3f3),
+        ("mag", config(&dir, "mag-scene1.toml", ""), 4096, 0xfe85_2cc8_1b1f_417d),
+        ("ppo-gsde", config(&dir, "ppo-pendulum-gsde.toml", ""), 4096, 0x598e_cb74_13be_ea4e),
         ("ppo-memory", config(&dir, "ppo-pendulum.toml", memory), 8192, 0x6b7a_4090_0ae6_df47),
         ("sac", config(&dir, "sac-pendulum.toml", ""), 1300, 0x23d4_bba4_467f_8236),
     ];

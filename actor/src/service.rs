@@ -628,7 +628,7 @@ impl Actor {
             // Let the last chunks leave the transmission queue before the session closes.
             tokio::time::sleep(Duration::from_millis(300)).await;
         }
-        transport::close(session, transport::CLOSE_TIMEOUT).await?;
+        transport::leave(session, &format!("actor {id}")).await;
         Ok(())
     }
 

@@ -165,6 +165,6 @@ pub async fn run(s: DiscriminatorSettings, mut shutdown: watch::Receiver<bool>) 
             transport::LEAVE_AFTER_LEARNER
         );
     }
-    transport::close(session, transport::CLOSE_TIMEOUT).await?;
+    transport::leave(session, "discriminator").await;
     Ok(())
 }

@@ -70,6 +70,17 @@ pub enum RatioClip {
     Joint,
 }
 
+/// Over which rows PPO's advantages are normalised to zero mean and unit standard deviation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AdvantageNormalization {
+    /// Once over the whole buffer (ML-Agents).
+    Buffer,
+    /// In every minibatch, with the minibatch's own mean and sample standard deviation (SB3,
+    /// CleanRL); a minibatch of one row is left as it is.
+    Minibatch,
+}
+
 /// How the PPO policy explores.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -172,6 +183,9 @@ pub struct PpoConfig {
     pub value_clip: bool,
     /// `per_dimension` (ML-Agents) or `joint`. Default `per_dimension`.
     pub ratio_clip: RatioClip,
+    /// `buffer` (ML-Agents) or `minibatch` (SB3), see [`AdvantageNormalization`]. Default
+    /// `buffer`.
+    pub advantage_normalization: AdvantageNormalization,
     /// Bound delta of eq. (9) on the approximate KL divergence between the policy before the
     /// update and the current one, checked after every minibatch; once it is exceeded the
     /// update's remaining epochs are skipped. `0` turns the check off. Default 0.05.
@@ -234,6 +248,7 @@ impl Default for PpoConfig {
             value_coef: 0.5,
             value_clip: true,
             ratio_clip: RatioClip::PerDimension,
+            advantage_normalization: AdvantageNormalization::Buffer,
             kl_delta: 0.05,
             max_grad_norm: 0.0,
             adam_epsilon: 1e-8,

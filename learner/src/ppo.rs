@@ -20,7 +20,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::config::{ExplorationNoise, MemoryConfig, PpoConfig, RatioClip};
+use crate::config::{AdvantageNormalization, ExplorationNoise, MemoryConfig, PpoConfig, RatioClip};
 use crate::error::LearnerError;
 use crate::gae::{GaeInput, gae};
 use crate::guarded_step::{Guard, guarded_step};
@@ -620,7 +620,11 @@ impl Ppo {
         let old_lp = matrix(gather(&rows.old_log_probs, ad), rows_mb, ad, d);
         let old_v = matrix(gather(&rows.old_values, ns), rows_mb, ns, d);
         let ret = matrix(gather(&rows.returns, ns), rows_mb, ns, d);
-        let adv = matrix(gather(&rows.advantages, 1), rows_mb, 1, d);
+        let mut adv_rows = gather(&rows.advantages, 1);
+        if self.cfg.advantage_normalization == AdvantageNormalization::Minibatch {
+            normalize_sample(&mut adv_rows);
+        }
+        let adv = matrix(adv_rows, rows_mb, 1, d);
 
         let m = &self.model;
         // The minibatch's rows as the policy takes them (with memory: its sequences, padded),
@@ -1093,4 +1097,38 @@ pub fn explained_variance(v: &[f32], y: &[f32]) -> f64 {
     let md = mean(&mut y.iter().zip(v).map(|(a, b)| f64::from(a - b)));
     let vd = mean(&mut y.iter().zip(v).map(|(a, b)| (f64::from(a - b) - md).powi(2)));
     if vy == 0.0 { f64::NAN } else { 1.0 - vd / vy }
+}
+
+/// Shifts and scales `x` to zero mean and unit sample standard deviation (as `torch.std`,
+/// plus 1e-8); fewer than two values are left as they are.
+fn normalize_sample(x: &mut [f32]) {
+    if x.len() < 2 {
+        return;
+    }
+    let n = x.len() as f64;
+    let mean = x.iter().map(|&a| f64::from(a)).sum::<f64>() / n;
+    let var = x.iter().map(|&a| (f64::from(a) - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    let std = var.sqrt() + 1e-8;
+    for a in x.iter_mut() {
+        *a = ((f64::from(*a) - mean) / std) as f32;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_minibatch_is_normalised_with_its_sample_deviation_and_one_row_is_left_alone() {
+        let mut x = [1.0f32, 2.0, 3.0, 4.0];
+        normalize_sample(&mut x);
+        // mean 2.5, sample std sqrt(5/3)
+        let s = (5.0f64 / 3.0).sqrt();
+        for (a, b) in x.iter().zip([-1.5, -0.5, 0.5, 1.5]) {
+            assert!((f64::from(*a) - b / s).abs() < 1e-6, "{x:?}");
+        }
+        let mut one = [7.0f32];
+        normalize_sample(&mut one);
+        assert_eq!(one, [7.0]);
+    }
 }

@@ -10,6 +10,8 @@
 //! <run>/checkpoints/          the trainer's checkpoints (newest two)
 //! <run>/disc-checkpoints/     the discriminator service's checkpoints
 //! <run>/policy.magpol         the final policy
+//! <run>/policy-best.magpol    the policy that did best in the periodic evaluations (`[eval]`)
+//! <run>/validation.csv        the periodic evaluations, a row each
 //! <run>/learner-summary.json  the learner process's summary (`mag train` merges it)
 //! <run>/accounting.json       the learner's books of every published chunk
 //! <run>/actors/actor-<i>.json each actor's own count of what it published
@@ -81,6 +83,16 @@ impl RunDir {
 
     pub fn policy(&self) -> PathBuf {
         self.root.join("policy.magpol")
+    }
+
+    /// The policy of the update that did best in the periodic evaluations (`[eval] every`).
+    pub fn best_policy(&self) -> PathBuf {
+        self.root.join("policy-best.magpol")
+    }
+
+    /// Every periodic evaluation, a row each.
+    pub fn validation(&self) -> PathBuf {
+        self.root.join("validation.csv")
     }
 
     pub fn learner_summary(&self) -> PathBuf {

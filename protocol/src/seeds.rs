@@ -42,6 +42,12 @@ pub fn evaluation(run: u64) -> u64 {
     run + 1000
 }
 
+/// The periodic evaluations during training (`[eval] every`): apart from the final test's, so
+/// that the policy kept as best is not chosen on the starts that then judge it.
+pub fn validation(run: u64) -> u64 {
+    run ^ 0x7661_6c00
+}
+
 /// One actor process start: its environments' episodes and its action sampling. The
 /// incarnation (random per start) keeps a restarted actor from repeating its episodes.
 pub fn actor(run: u64, id: u32, incarnation: u64) -> u64 {

@@ -61,9 +61,14 @@ pub fn mean_or_nan(values: impl IntoIterator<Item = f64>) -> f64 {
     if m.n == 0 { f64::NAN } else { m.mean }
 }
 
-/// serde_json writes non-finite floats as null: read null back as NaN.
+/// serde_json writes non-finite floats as null: read null back as NaN. Binary formats (bincode,
+/// in checkpoints) write the float itself and have no null to read, so they read a plain f64.
 pub fn null_as_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    if d.is_human_readable() {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    } else {
+        f64::deserialize(d)
+    }
 }
 
 /// The median of repeated measurements (the upper one of an even count).
@@ -81,6 +86,25 @@ pub fn percentile(v: &mut [f64], p: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(Debug, serde::Serialize, serde::Deserialize)]
+    struct Nullable {
+        #[serde(deserialize_with = "null_as_nan")]
+        x: f64,
+        after: u8,
+    }
+
+    #[test]
+    fn a_nan_reads_back_from_json_null_and_from_bincode() {
+        let back: Nullable = serde_json::from_str(r#"{"x": null, "after": 7}"#).unwrap();
+        assert!(back.x.is_nan() && back.after == 7);
+        let config = bincode::config::standard();
+        for x in [f64::NAN, 2.5] {
+            let bytes = bincode::serde::encode_to_vec(Nullable { x, after: 7 }, config).unwrap();
+            let (back, _): (Nullable, _) = bincode::serde::decode_from_slice(&bytes, config).unwrap();
+            assert!(back.x.total_cmp(&x).is_eq() && back.after == 7, "{x}");
+        }
+    }
 
     #[test]
     fn moments_match_the_two_pass_formulas() {

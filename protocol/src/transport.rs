@@ -290,6 +290,17 @@ pub async fn close(session: Session, timeout: Duration) -> Result<(), TransportE
     }
 }
 
+/// Closes the session of a process that is done, within [`CLOSE_TIMEOUT`]. Every service sends
+/// its last messages and lets them leave before it gets here, so a close that fails or hangs
+/// loses nothing: it is a warning, not the process's failure. Zenoh's close hangs on a link that
+/// is reconnecting or lossy (eclipse-zenoh/zenoh#2012, #2675), as an actor's was that still
+/// dialled a peer it could not reach after a partition.
+pub async fn leave(session: Session, who: &str) {
+    if let Err(e) = close(session, CLOSE_TIMEOUT).await {
+        tracing::warn!("{who}: {e}; leaving without it");
+    }
+}
+
 async fn declare_publisher(
     session: &Session,
     key: &str,

@@ -281,10 +281,16 @@ pub fn evaluate(
 /// Steps of the paper's test simulation, the N of eq. (13).
 pub const PAPER_STEPS: u32 = 2000;
 
-/// The test as the paper ran it: one continuous simulation of [`PAPER_STEPS`] steps that starts
-/// near the target ([`Start::Near`], whatever the scene's own start), so that its d, Var_d and
-/// mean coordinates measure tracking rather than a long approach. `scene_hash` is the hash of
-/// the scene as configured; the report's `start` says that the start was near.
+/// Simulations of the paper-style test. The paper reports one; one 2000-step simulation per
+/// policy left MAG against GAIL ordered differently by every metric (issue 47), so each policy
+/// is tested from ten near starts and the statistics pooled over them.
+pub const PAPER_EPISODES: u32 = 10;
+
+/// The test as the paper ran it, repeated: [`PAPER_EPISODES`] continuous simulations of
+/// [`PAPER_STEPS`] steps that start near the target ([`Start::Near`], whatever the scene's own
+/// start), so that d, Var_d and the mean coordinates measure tracking rather than a long
+/// approach. `scene_hash` is the hash of the scene as configured; the report's `start` says
+/// that the starts were near. Returns the first simulation's trace.
 pub fn paper_style(
     scene: &SceneConfig,
     scene_hash: u64,
@@ -293,7 +299,7 @@ pub fn paper_style(
 ) -> Result<(EvalReport, Trace), EnvError> {
     let mut near = scene.clone();
     near.episode.test_start = Start::Near;
-    let settings = EvalSettings { episodes: 1, steps: PAPER_STEPS, seed };
+    let settings = EvalSettings { episodes: PAPER_EPISODES, steps: PAPER_STEPS, seed };
     let (report, mut traces) = evaluate(&near, scene_hash, policy, None, settings)?;
     Ok((report, traces.swap_remove(0)))
 }

@@ -317,8 +317,15 @@ impl Expert {
         } else if heading_err.abs() < PI / 3.0 {
             *turning = 0.0;
         }
-        let u_d =
-            if heading_err.abs() > PI / 3.0 { k.turn_speed } else { speed.clamp(k.min_speed, k.max_speed) };
+        // `speed` is over ground along the track; the water carries the vehicle by the current's
+        // component along it, so that much less (or more) is asked of the surge through the water.
+        let along_current =
+            if k.current_feed_forward { sit.current.0 * tx + sit.current.1 * ty } else { 0.0 };
+        let u_d = if heading_err.abs() > PI / 3.0 {
+            k.turn_speed
+        } else {
+            (speed - along_current).clamp(k.min_speed, k.max_speed)
+        };
 
         // Rudder: a curvature demand (pure pursuit of the course over the steering lookahead)
         // through the model's turn table, plus yaw-rate feedback scheduled by speed.

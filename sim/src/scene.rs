@@ -9,9 +9,10 @@ use crate::config::{InvalidField, SceneConfig};
 use crate::pendulum::PendulumConfig;
 
 /// The built-in scenes: name and TOML text.
-pub const BUILTIN: [(&str, &str); 4] = [
+pub const BUILTIN: [(&str, &str); 5] = [
     ("scene1", include_str!("../../configs/scene1.toml")),
     ("scene2", include_str!("../../configs/scene2.toml")),
+    ("scene2-strong", include_str!("../../configs/scene2-strong.toml")),
     ("scene3", include_str!("../../configs/scene3.toml")),
     ("pendulum", include_str!("../../configs/pendulum.toml")),
 ];
@@ -27,7 +28,7 @@ pub enum Scene {
 #[derive(Debug, thiserror::Error)]
 pub enum SceneError {
     #[error(
-        "unknown scene '{0}': give a built-in name (scene1, scene2, scene3, pendulum) or a path to a TOML file"
+        "unknown scene '{0}': give a built-in name (scene1, scene2, scene2-strong, scene3, pendulum) or a path to a TOML file"
     )]
     Unknown(String),
     #[error("scene file {}: {source}", path.display())]

@@ -3,6 +3,7 @@
 
 use mag_protocol::snapshot::{PolicySnapshot, Scratch};
 
+use crate::env::{Env, EnvError, episode_seed};
 use crate::policy::Policy;
 
 /// Acts with the snapshot's mean action (deterministic, as in the tracking tests), keeping a
@@ -62,4 +63,34 @@ impl Policy for SnapshotPolicy {
     fn act(&mut self, obs: &[f32], action: &mut [f32]) {
         self.snapshot.mean_action(obs, &mut self.memory, action, &mut self.scratch);
     }
+}
+/// Returns of the snapshot's mean action over `episodes` episodes of `env` (episode `i` from
+/// `episode_seed(seed, 0, i)`), its memory zeroed at every start: the test of a policy in a scene
+/// without the tracking test (Pendulum).
+pub fn deterministic_returns<E: Env>(
+    policy: &PolicySnapshot,
+    mut env: E,
+    episodes: u32,
+    seed: u64,
+) -> Result<Vec<f64>, EnvError> {
+    let mut obs = vec![0.0; env.obs_dim()];
+    let mut act = vec![0.0; env.act_dim()];
+    let mut scratch = Scratch::default();
+    let mut returns = Vec::new();
+    let mut memory = vec![0.0; policy.memory_size()];
+    for i in 0..episodes {
+        env.reset(episode_seed(seed, 0, u64::from(i)), &mut obs)?;
+        memory.fill(0.0);
+        let mut ret = 0.0;
+        loop {
+            policy.mean_action(&obs, &mut memory, &mut act, &mut scratch);
+            let s = env.step(&act, &mut obs)?;
+            ret += f64::from(s.reward);
+            if s.done() {
+                break;
+            }
+        }
+        returns.push(ret);
+    }
+    Ok(returns)
 }

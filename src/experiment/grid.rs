@@ -23,6 +23,8 @@ use mag_protocol::stats::Spread;
 use mag_sim::scene::Scene;
 use serde::Deserialize;
 
+use super::curves::CurveRun;
+use super::provenance::{Invocation, made_by};
 use crate::run_config::{Overrides, RunConfig};
 use crate::run_end::FinalTest;
 use crate::setting::Setting;
@@ -135,6 +137,7 @@ pub fn run(file: &Path, sets: &[Setting], out: &Path, jobs: usize) -> anyhow::Re
     );
     let test = (grid.eval_episodes > 0)
         .then_some(FinalTest { episodes: grid.eval_episodes, steps: grid.eval_steps });
+    let (started, to_train) = (std::time::Instant::now(), pending.len());
     let queue = Mutex::new(pending);
     let failed = Mutex::new(Vec::new());
     std::thread::scope(|s| {
@@ -155,7 +158,10 @@ pub fn run(file: &Path, sets: &[Setting], out: &Path, jobs: usize) -> anyhow::Re
             });
         }
     });
-    write_tables(&grid, &runs, out)?;
+    // Recorded before the tables are read, so that an invocation whose tables fail still counts.
+    let ran = (to_train > 0).then(|| started.elapsed().as_secs_f64());
+    let invocations = super::provenance::record(out, ran)?;
+    write_tables(file, &grid, &runs, out, &invocations)?;
     let failed = failed.into_inner().expect("failed lock");
     anyhow::ensure!(
         failed.is_empty(),
@@ -167,20 +173,54 @@ pub fn run(file: &Path, sets: &[Setting], out: &Path, jobs: usize) -> anyhow::Re
     Ok(())
 }
 
-/// What a run's summary gives the tables: the training return, and the final test's capture
-/// rate and mean distance in AUV scenes or its mean return elsewhere.
-fn metrics(s: &RunSummary) -> [f64; 4] {
-    let (capture, distance, test_return) = match &s.evaluation {
-        Some(Evaluation::Tracking(r)) => (r.pooled.capture_rate, r.pooled.tracking.mean_distance, f64::NAN),
-        Some(Evaluation::Returns { returns, .. }) => (f64::NAN, f64::NAN, returns.mean),
-        None => (f64::NAN, f64::NAN, f64::NAN),
-    };
-    [s.training.training_reward.mean, capture, distance, test_return]
+/// A setting's value as the tables show it: a string without TOML's quotes.
+fn shown(v: &toml::Value) -> String {
+    match v {
+        toml::Value::String(s) => s.clone(),
+        other => other.to_string(),
+    }
 }
 
-const METRICS: [&str; 4] = ["training_return", "capture_rate", "mean_distance_m", "test_return"];
+/// The comment lines that open a grid file, without their `#`: what the grid is for.
+fn leading_comment(file: &Path) -> anyhow::Result<String> {
+    let text = std::fs::read_to_string(file).with_context(|| format!("reading grid {}", file.display()))?;
+    let lines: Vec<&str> = text.lines().map_while(|l| l.strip_prefix('#')).map(str::trim).collect();
+    Ok(lines.join(" "))
+}
 
-fn write_tables(grid: &GridFile, runs: &[GridRun], out: &Path) -> anyhow::Result<()> {
+/// What a run's summary gives the tables: the training return, and the final test's capture
+/// rate, mean distance, distance after the first capture and paper-style distance in AUV
+/// scenes, or its mean return elsewhere.
+fn metrics(s: &RunSummary) -> [f64; 6] {
+    let nan = f64::NAN;
+    let paper = s.paper_style.as_ref().map_or(nan, |p| p.pooled.tracking.mean_distance);
+    let (capture, distance, after, test_return) = match &s.evaluation {
+        Some(Evaluation::Tracking(r)) => {
+            let after = r.pooled.after_capture.as_ref().map_or(nan, |a| a.mean_distance);
+            (r.pooled.capture_rate, r.pooled.tracking.mean_distance, after, nan)
+        }
+        Some(Evaluation::Returns { returns, .. }) => (nan, nan, nan, returns.mean),
+        None => (nan, nan, nan, nan),
+    };
+    [s.training.training_reward.mean, capture, distance, after, paper, test_return]
+}
+
+const METRICS: [&str; 6] = [
+    "training_return",
+    "capture_rate",
+    "mean_distance_m",
+    "after_capture_d_m",
+    "paper_style_d_m",
+    "test_return",
+];
+
+fn write_tables(
+    file: &Path,
+    grid: &GridFile,
+    runs: &[GridRun],
+    out: &Path,
+    invocations: &[Invocation],
+) -> anyhow::Result<()> {
     let paths: Vec<&String> = grid.values.keys().collect();
     let mut csv = csv::Writer::from_path(out.join("grid.csv")).context("writing grid.csv")?;
     let header: Vec<String> = ["combination".to_string()]
@@ -190,12 +230,12 @@ fn write_tables(grid: &GridFile, runs: &[GridRun], out: &Path) -> anyhow::Result
         .chain(METRICS.iter().map(|m| m.to_string()))
         .collect();
     csv.write_record(&header)?;
-    let mut by_combination: BTreeMap<usize, (Vec<String>, Vec<[f64; 4]>)> = BTreeMap::new();
+    let mut by_combination: BTreeMap<usize, (Vec<String>, Vec<[f64; 6]>)> = BTreeMap::new();
     for r in runs {
         let Ok(text) = std::fs::read_to_string(RunDir::new(r.folder(out)).summary()) else { continue };
         let summary: RunSummary = serde_json::from_str(&text).context("reading a grid run's summary.json")?;
         let m = metrics(&summary);
-        let values: Vec<String> = r.settings.iter().map(|s| s.value.to_string()).collect();
+        let values: Vec<String> = r.settings.iter().map(|s| shown(&s.value)).collect();
         let row = [r.combination.to_string()]
             .into_iter()
             .chain(values.iter().cloned())
@@ -206,7 +246,13 @@ fn write_tables(grid: &GridFile, runs: &[GridRun], out: &Path) -> anyhow::Result
         entry.1.push(m);
     }
     csv.flush()?;
-    let mut md = format!("# Grid `{}`\n\nMean ± standard deviation over seeds.\n\n", grid.config.display());
+    let mut md = format!(
+        "# Grid `{}`\n\n{}\n\nRuns of `{}`; mean ± standard deviation over seeds.\n\n{}\n",
+        file.display(),
+        leading_comment(file)?,
+        grid.config.display(),
+        made_by(invocations)
+    );
     let columns: Vec<String> = paths
         .iter()
         .map(|p| format!("`{p}`"))
@@ -221,6 +267,28 @@ fn write_tables(grid: &GridFile, runs: &[GridRun], out: &Path) -> anyhow::Result
         });
         let row: Vec<String> = values.iter().cloned().chain([ms.len().to_string()]).chain(cells).collect();
         md.push_str(&format!("| {} |\n", row.join(" | ")));
+    }
+    let curve_runs: Vec<CurveRun> = runs
+        .iter()
+        .map(|r| CurveRun {
+            combination: r.combination,
+            label: r
+                .settings
+                .iter()
+                .map(|s| format!("{} = {}", s.path.join("."), shown(&s.value)))
+                .collect::<Vec<_>>()
+                .join(", "),
+            seed: r.cfg.seed,
+            folder: r.folder(out),
+        })
+        .collect();
+    let figures = super::curves::write(out, &curve_runs)?;
+    if !figures.is_empty() {
+        md.push_str("\nLearning curves (`curves.csv`), one line per seed:\n\n");
+        for f in figures {
+            let name = f.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
+            md.push_str(&format!("![{name}]({name})\n"));
+        }
     }
     std::fs::write(out.join("grid.md"), md).context("writing grid.md")?;
     Ok(())

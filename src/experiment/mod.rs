@@ -6,9 +6,14 @@
 //! started again at any point. Results already in the folder that were made from another scene
 //! or run config than the suite's now are refused, never mixed into the tables.
 
+mod claims;
+mod curves;
+mod efficiency;
 mod figures;
 mod grid;
+mod interval;
 mod paper;
+mod provenance;
 mod report;
 pub(crate) mod results;
 mod suite;
@@ -30,18 +35,23 @@ use mag_sim::scene::Scene;
 use crate::run_config::RunConfig;
 use crate::run_end::FinalTest;
 use crate::summary::ExpertSummary;
+pub use provenance::source_commit;
 pub use suite::Suite;
 use suite::{Spec, algorithm_label};
 
 #[derive(Args, Debug)]
 pub struct ExperimentArgs {
-    /// `paper`: the paper's lengths (60-90 min on 2 cores with 3 seeds); `quick`: a first
-    /// look in a few minutes.
+    /// `paper`: the paper's lengths (about 40 min on 2 cores with 3 seeds, 65 with 5);
+    /// `quick`: a first look in a few minutes.
     #[arg(long, value_enum, default_value = "paper")]
     suite: Suite,
     /// Seeds per run (1..=N).
     #[arg(long, default_value_t = 3)]
     seeds: u64,
+    /// Also MAG with the paper's memory (an LSTM) in every scene at the long length, for the
+    /// report's memory section (about 4 times MAG's training time per run).
+    #[arg(long, conflicts_with = "grid")]
+    memory: bool,
     /// Scenes, built-in names or scene TOML files; the short runs use the first two.
     #[arg(long = "scene", default_values_t = ["scene1".to_string(), "scene2".to_string(), "scene3".to_string()])]
     scenes: Vec<String>,
@@ -174,6 +184,7 @@ pub fn expert_folder(out: &Path, scene_name: &str, seed: u64) -> PathBuf {
 }
 
 pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
+    provenance::source_commit();
     let jobs_n = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     anyhow::ensure!((1..=256).contains(&jobs_n), "--jobs: {jobs_n} is not in 1..=256");
     if let Some(file) = &a.grid {
@@ -198,7 +209,7 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         hashes.insert(name.clone(), scene.config_hash());
         scenes.push((s.clone(), name));
     }
-    let specs = suite::plan(a.suite, &scenes, a.seeds, &a.sets)?;
+    let specs = suite::plan(a.suite, &scenes, a.seeds, a.memory, &a.sets)?;
     let len = a.suite.lengths();
     let mut all: Vec<Job> = Vec::new();
     for (scene, scene_name) in &scenes {
@@ -339,8 +350,10 @@ pub fn run(a: ExperimentArgs) -> anyhow::Result<()> {
         let _ = w.join();
     }
     let wall = started.elapsed().as_secs_f64();
+    // Recorded before the results are read, so that an invocation whose report fails still counts.
+    let invocations = provenance::record(&out, (total > 0).then_some(wall))?;
     let res = results::collect(&out, &specs, &scenes, a.seeds)?;
-    let path = report::write(&out, a.suite, &res, wall)?;
+    let path = report::write(&out, a.suite, &res, &invocations)?;
     println!("wrote {} ({:.0} s for the runs of this invocation)", path.display(), wall);
     anyhow::ensure!(
         failed.is_empty(),

@@ -8,19 +8,15 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use mag_sim::eval::TrackingSummary;
 
+use super::claims;
+use super::efficiency;
 use super::figures;
 use super::paper;
-use super::results::{Cell, Outcome, Results, WINDOW_STEPS};
+use super::provenance;
+use super::results::{Cell, Choice, Outcome, Results, WINDOW_STEPS};
 use super::suite::{ALGORITHMS, SHORT_ALGORITHMS, Suite, algorithm_label};
 
 use crate::run_config::Algorithm;
-
-/// Wall-clock time spent by the invocations that ran jobs, kept across resumptions.
-const TIMING: &str = "timing.json";
-
-/// d of MAG may be at most this many times the expert's for the report to call it as close
-/// as the expert.
-const D_RATIO_BAR: f64 = 1.25;
 
 fn mean_std(xs: &[f64]) -> (f64, f64) {
     let n = xs.len() as f64;
@@ -56,66 +52,12 @@ fn outcomes(c: Option<&Cell>) -> &[Outcome] {
     c.map_or(&[], |c| c.outcomes.as_slice())
 }
 
-/// Mean over seeds of a per-run value, skipping non-finite ones (a run too short to finish an
-/// episode has no reward); none when nothing is left.
-fn mean_of(o: &[Outcome], f: impl Fn(&Outcome) -> f64) -> Option<f64> {
-    let v: Vec<f64> = of(o, f).into_iter().filter(|v| v.is_finite()).collect();
-    (!v.is_empty()).then(|| mean_std(&v).0)
-}
-
-/// After the first capture, MAG's d may be at most this many times the expert's, and its
-/// fraction of steps within epsilon at least [`WITHIN_RATIO_BAR`] times the expert's.
-const AFTER_D_RATIO_BAR: f64 = 1.15;
-const WITHIN_RATIO_BAR: f64 = 0.75;
-
-/// Collision violations per 2000-step simulation that MAG may make in scene 3 (the paper's: 1).
-const CV_BAR: f64 = 1.0;
-
-/// Which way a metric of a claim improves.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Better {
-    Lower,
-    Higher,
-}
-
-/// The algorithms ordered best first by their values ("MAG 3.46 < GAIL 4.91", `=` between
-/// equal values) and whether MAG leads. A tie for first place does not hold a claim that MAG
-/// is best. None for fewer than two algorithms.
-fn ranking(mut ranked: Vec<(Algorithm, f64)>, better: Better, digits: usize) -> Option<(String, bool)> {
-    if ranked.len() < 2 {
-        return None;
-    }
-    ranked.sort_by(|x, y| match better {
-        Better::Lower => x.1.total_cmp(&y.1),
-        Better::Higher => y.1.total_cmp(&x.1),
-    });
-    let held = ranked[0].0 == Algorithm::Mag && ranked[1].1 != ranked[0].1;
-    let step = if better == Better::Lower { " < " } else { " > " };
-    let mut order = String::new();
-    for (i, (a, v)) in ranked.iter().enumerate() {
-        if i > 0 {
-            order.push_str(if *v == ranked[i - 1].1 { " = " } else { step });
-        }
-        let _ = write!(order, "{} {v:.digits$}", algorithm_label(*a));
-    }
-    Some((order, held))
-}
-
-fn verdict(held: bool) -> &'static str {
-    if held { "held" } else { "**did not hold**" }
-}
-
-pub fn write(out: &Path, suite: Suite, r: &Results, invocation_s: f64) -> anyhow::Result<PathBuf> {
-    let timing_path = out.join(TIMING);
-    let mut timing: Vec<f64> = std::fs::read_to_string(&timing_path)
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok())
-        .unwrap_or_default();
-    if invocation_s > 1.0 {
-        timing.push(invocation_s);
-    }
-    std::fs::write(&timing_path, serde_json::to_string(&timing)?)
-        .with_context(|| format!("writing {}", timing_path.display()))?;
+pub fn write(
+    out: &Path,
+    suite: Suite,
+    r: &Results,
+    invocations: &[provenance::Invocation],
+) -> anyhow::Result<PathBuf> {
     let figs = figures::draw(out, r).context("drawing the figures")?;
     let len = suite.lengths();
     let (long, short) = (len.long, len.short);
@@ -131,29 +73,24 @@ pub fn write(out: &Path, suite: Suite, r: &Results, invocation_s: f64) -> anyhow
          reference. The paper's own numbers follow each table.\n",
         r.seeds, len.eval_episodes, len.eval_steps
     )?;
-    let total = timing.iter().fold(0.0, |a, b| a + b);
-    writeln!(
-        w,
-        "Wall-clock time of the suite: {:.0} s ({:.1} min) over {} invocation(s), on {} cores.\n",
-        total,
-        total / 60.0,
-        timing.len(),
-        std::thread::available_parallelism().map_or(1, |n| n.get())
-    )?;
+    writeln!(w, "{}", provenance::made_by(invocations))?;
+    policies(w, r)?;
 
-    checks(w, r, long, short)?;
+    claims::write(w, r, long, short)?;
     table1(w, r, long)?;
     table2(w, r, long)?;
+    efficiency::write(w, r, long)?;
     tracking_table(w, r, long, true, &ALGORITHMS)?;
     tracking_table(w, r, short, false, &SHORT_ALGORITHMS)?;
     memory_table(w, r, long)?;
+    beyond(w, out)?;
     writeln!(w, "## Figures\n")?;
     writeln!(
         w,
         "Reward curves plot the returns of the training episodes that ended in each stretch of the run. \
          Their start overstates the return: before every environment has run for the step limit (1000 \
          steps x the run's environments) only episodes ended early, by a capture or a collision, can \
-         have finished. Test-episode figures show seed 1 of every algorithm and the expert on the same \
+         have finished. Test-episode figures show seed 1 of every algorithm (its last policy) and the expert on the same \
          test episode.\n"
     )?;
     for (title, file) in &figs {
@@ -173,160 +110,83 @@ pub fn write(out: &Path, suite: Suite, r: &Results, invocation_s: f64) -> anyhow
     Ok(path)
 }
 
-fn checks(w: &mut String, r: &Results, long: u64, short: u64) -> anyhow::Result<()> {
-    writeln!(w, "## Which of the paper's claims held here\n")?;
-    let d = |a: Algorithm, s: &str, steps: u64| {
-        mean_of(outcomes(r.cell(a, s, steps)), |o| o.test.tracking.mean_distance)
-    };
-    let expert_d = |s: &str| mean_of(r.expert(s), |o| o.test.tracking.mean_distance);
-    for s in r.scenes.iter().take(2) {
-        if let (Some(m), Some(e)) = (d(Algorithm::Mag, s, long), expert_d(s)) {
-            let ratio = m / e;
-            writeln!(
-                w,
-                "- MAG's d in {s} at {long} steps is {m:.3} m, {ratio:.2} x the expert's {e:.3} m: {} the bar of {D_RATIO_BAR} x.",
-                if ratio <= D_RATIO_BAR { "within" } else { "**not within**" }
-            )?;
+/// The results committed beside this suite's folder (`<parent>/*/grid.md` and `sweep.md`), each
+/// linked with its first sentence: the grids and sweeps that measure levers and scenes the suite
+/// does not.
+fn beyond(w: &mut String, out: &Path) -> anyhow::Result<()> {
+    let (Some(parent), Some(own)) = (out.parent(), out.file_name()) else { return Ok(()) };
+    let Ok(entries) = std::fs::read_dir(parent) else { return Ok(()) };
+    let mut found = Vec::new();
+    for dir in entries.flatten().map(|e| e.path()).filter(|d| d.file_name() != Some(own)) {
+        for name in ["grid.md", "sweep.md"] {
+            let Ok(text) = std::fs::read_to_string(dir.join(name)) else { continue };
+            let folder = dir.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
+            found.push((format!("{folder}/{name}"), first_sentence(&text)));
         }
     }
-    let mag_and_expert = |steps: u64, s: &str, f: &dyn Fn(&Outcome) -> f64| {
-        mean_of(outcomes(r.cell(Algorithm::Mag, s, steps)), f).zip(mean_of(r.expert(s), f))
-    };
-    let after_d = |o: &Outcome| after(o, |a| a.mean_distance);
-    let after_within = |o: &Outcome| after(o, |a| a.within_epsilon);
-    for steps in [long, short] {
-        for s in r.scenes.iter().take(2) {
-            if let Some((m, e)) = mag_and_expert(steps, s, &after_d) {
-                writeln!(
-                    w,
-                    "- After the first capture, MAG's d in {s} at {steps} steps is {m:.3} m, {:.2} x the expert's \
-                     {e:.3} m: {} the bar of {AFTER_D_RATIO_BAR} x.",
-                    m / e,
-                    if m / e <= AFTER_D_RATIO_BAR { "within" } else { "**not within**" }
-                )?;
+    if found.is_empty() {
+        return Ok(());
+    }
+    found.sort();
+    writeln!(w, "## Beyond this suite\n")?;
+    writeln!(w, "Committed beside this report, each made by the command it names:\n")?;
+    for (file, sentence) in found {
+        writeln!(w, "- [`{file}`](../{file}): {sentence}")?;
+    }
+    writeln!(w)?;
+    Ok(())
+}
+
+/// The first sentence of a markdown file's first paragraph that is not a heading.
+fn first_sentence(text: &str) -> String {
+    let paragraph: Vec<&str> = text
+        .lines()
+        .skip_while(|l| l.trim().is_empty() || l.starts_with('#'))
+        .take_while(|l| !l.trim().is_empty())
+        .collect();
+    let paragraph = paragraph.join(" ");
+    match paragraph.find(". ") {
+        Some(end) => paragraph[..=end].to_string(),
+        None => paragraph,
+    }
+}
+
+/// Which policy of its runs each cell reports (see [`Choice`]).
+fn policies(w: &mut String, r: &Results) -> anyhow::Result<()> {
+    let chosen: Vec<String> = r
+        .cells
+        .iter()
+        .filter_map(|c| {
+            let label = format!(
+                "{}{} in {} at {} steps",
+                algorithm_label(c.algorithm),
+                if c.memory { " with memory" } else { "" },
+                c.scene,
+                c.steps
+            );
+            match c.policy {
+                Choice::Last => None,
+                Choice::Best { last_d, best_d } => {
+                    Some(format!("| {label} | best | {last_d:.3} | {best_d:.3} |"))
+                }
+                Choice::LastOverBest { last_d, best_d } => {
+                    Some(format!("| {label} | last | {last_d:.3} | {best_d:.3} |"))
+                }
             }
-            if let Some((m, e)) = mag_and_expert(steps, s, &after_within) {
-                writeln!(
-                    w,
-                    "- After the first capture, MAG is within ε of the target in {s} at {steps} steps {:.0} % of \
-                     the time, {:.2} x the expert's {:.0} %: {} the bar of {WITHIN_RATIO_BAR} x.",
-                    100.0 * m,
-                    m / e,
-                    100.0 * e,
-                    if m / e >= WITHIN_RATIO_BAR { "within" } else { "**not within**" }
-                )?;
-            }
-        }
+        })
+        .collect();
+    if chosen.is_empty() {
+        return Ok(());
     }
-    let paper_d = |o: &Outcome| paper(o, |p| p.mean_distance);
-    for (k, s) in r.scenes.iter().take(2).enumerate() {
-        if let Some((m, e)) = mag_and_expert(long, s, &paper_d) {
-            let theirs = paper::tracking(Algorithm::Mag, k, true).map_or(f64::NAN, |v| v[0]);
-            writeln!(
-                w,
-                "- Paper-style test, {s}, {long} steps: MAG's d is {m:.3} m, {:.2} x the expert's {e:.3} m ({} the \
-                 bar of {AFTER_D_RATIO_BAR} x); the paper's MAG: {theirs} m.",
-                m / e,
-                if m / e <= AFTER_D_RATIO_BAR { "within" } else { "**not within**" }
-            )?;
-        }
-    }
-    if let Some(s3) = r.scenes.get(2) {
-        let cv = |o: &Outcome| o.test.collisions_per_2000_steps();
-        if let Some((m, e)) = mag_and_expert(long, s3, &cv) {
-            writeln!(
-                w,
-                "- Collision violations per 2000-step simulation in {s3}: MAG {m:.2} ({} the bar of {CV_BAR}; the \
-                 paper's MAG: 1), the expert {e:.2} ({}).",
-                if m <= CV_BAR { "within" } else { "**above**" },
-                if e == 0.0 { "none, as it should" } else { "**not none**" }
-            )?;
-        }
-        let o = outcomes(r.cell(Algorithm::Mag, s3, long));
-        if !o.is_empty() {
-            let per: Vec<String> = o.iter().map(|o| o.test.tracking.collisions.to_string()).collect();
-            let worst = o.iter().map(|o| o.test.tracking.collisions).max().unwrap_or(0);
-            writeln!(
-                w,
-                "- MAG's collision violations in {s3} (per seed): {}; {} the bar of 0 or 1.",
-                per.join(", "),
-                if worst <= 1 { "within" } else { "**above**" }
-            )?;
-        }
-    }
-    for (steps, algs) in [(long, &ALGORITHMS[..]), (short, &SHORT_ALGORITHMS[..])] {
-        for s in &r.scenes {
-            let ranked = algs.iter().filter_map(|&a| d(a, s, steps).map(|v| (a, v))).collect();
-            if let Some((order, held)) = ranking(ranked, Better::Lower, 2) {
-                writeln!(
-                    w,
-                    "- Paper: MAG tracks closest ({s}, {steps} steps). Here, by d in m: {order}; the claim {}.",
-                    verdict(held)
-                )?;
-            }
-        }
-    }
-    // Section 4.3 on Table 1: "the average cumulative reward of MAG is higher than PPO, SAC, and
-    // GAIL" in scene 1.
-    if let Some(s) = r.scenes.first() {
-        let ranked = ALGORITHMS
-            .iter()
-            .filter_map(|&a| mean_of(outcomes(r.cell(a, s, long)), |o| o.reward.mean).map(|v| (a, v)))
-            .collect();
-        if let Some((order, held)) = ranking(ranked, Better::Higher, 4) {
-            writeln!(
-                w,
-                "- Paper: MAG's mean training reward is the highest ({s}). Here R_ave is {order}; the claim {}.",
-                verdict(held)
-            )?;
-        }
-    }
-    // Section 4.3 on Table 2: "MAG needs to spend the most time training" (in that table SAC takes
-    // longer in every scene).
-    for s in r.scenes.iter().take(3) {
-        let ranked = ALGORITHMS
-            .iter()
-            .filter_map(|&a| {
-                mean_of(outcomes(r.cell(a, s, long)), |o| o.time_s.unwrap_or(f64::NAN)).map(|v| (a, v))
-            })
-            .collect();
-        if let Some((order, held)) = ranking(ranked, Better::Higher, 1) {
-            writeln!(
-                w,
-                "- Paper: MAG takes the longest to train ({s}; the paper's own Table 2 has SAC longer). Here, in s: \
-                 {order}; the claim {}.",
-                verdict(held)
-            )?;
-        }
-    }
-    // Table 2: MAG makes the fewest collision violations in scene 3 (PPO 4, SAC 4, GAIL 2, MAG 1).
-    if let Some(s3) = r.scenes.get(2) {
-        let ranked = ALGORITHMS
-            .iter()
-            .filter_map(|&a| {
-                mean_of(outcomes(r.cell(a, s3, long)), |o| f64::from(o.test.tracking.collisions))
-                    .map(|v| (a, v))
-            })
-            .collect();
-        if let Some((order, held)) = ranking(ranked, Better::Lower, 2) {
-            writeln!(
-                w,
-                "- Paper: MAG makes the fewest collision violations ({s3}). Here, per run: {order}; the claim {}.",
-                verdict(held)
-            )?;
-        }
-    }
-    for s in r.scenes.iter().take(2) {
-        let var = |a: Algorithm| mean_of(outcomes(r.cell(a, s, long)), |o| o.reward.var);
-        if let (Some(m), Some(p), Some(q)) = (var(Algorithm::Mag), var(Algorithm::Ppo), var(Algorithm::Sac)) {
-            let held = m < p && m < q;
-            writeln!(
-                w,
-                "- Paper: MAG's training reward varies less than PPO's and SAC's ({s}). Here R_var is MAG {m:.4}, \
-                 PPO {p:.4}, SAC {q:.4}; the claim {}.",
-                verdict(held)
-            )?;
-        }
+    writeln!(
+        w,
+        "Runs kept the best policy of their periodic evaluations (`[eval] every`; 5 episodes from far starts on \
+         validation seeds apart from the test's, scored by d) beside their last. A cell reports the best \
+         policies when they tracked closer over the cell's seeds in the final tracking test, and the last ones \
+         otherwise; cells not listed have no best policy.\n\n| cell | reported | d, last policies (m) | d, best policies (m) |\n|---|---|---|---|"
+    )?;
+    for line in chosen {
+        writeln!(w, "{line}")?;
     }
     writeln!(w)?;
     Ok(())
@@ -447,8 +307,9 @@ fn tracking_table(
          After capture: the same over the steps from each episode's first capture on, the tracking without \
          the approach; steps to capture: mean over the episodes that captured; within ε: fraction of steps \
          within the capture distance; CV per 2000 steps: obstacle contacts begun per 2000 test steps, the N of \
-         eq. 13. Paper-style: one continuous 2000-step simulation started {} behind the target on its loop at \
-         its speed (`start = \"near\"`), as the paper's test, whose numbers follow the table.\n",
+         eq. 13. Paper-style: the paper's test, one continuous 2000-step simulation started {} behind the \
+         target on its loop at its speed (`start = \"near\"`), run ten times from different starts and pooled; \
+         the paper's own numbers follow the table.\n",
         near_distances(r)
     )?;
     let scenes: Vec<&String> =
@@ -613,26 +474,29 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_claim_that_mag_is_best_holds_only_when_mag_leads_alone() {
-        let (order, held) = ranking(
-            vec![(Algorithm::Ppo, 2.0), (Algorithm::Mag, 1.0), (Algorithm::Gail, 3.0)],
-            Better::Lower,
-            2,
-        )
-        .unwrap();
-        assert_eq!(order, "MAG 1.00 < PPO 2.00 < GAIL 3.00");
-        assert!(held);
-        let (order, held) =
-            ranking(vec![(Algorithm::Mag, 1.0), (Algorithm::Gail, 1.0)], Better::Lower, 1).unwrap();
-        assert_eq!(order, "MAG 1.0 = GAIL 1.0");
-        assert!(!held, "a tie for first place");
-        let (order, held) =
-            ranking(vec![(Algorithm::Mag, -0.7), (Algorithm::Sac, -0.9)], Better::Higher, 1).unwrap();
-        assert_eq!(order, "MAG -0.7 > SAC -0.9");
-        assert!(held);
-        let (_, held) =
-            ranking(vec![(Algorithm::Mag, 0.5), (Algorithm::Sac, 0.9)], Better::Higher, 1).unwrap();
-        assert!(!held);
-        assert!(ranking(vec![(Algorithm::Mag, 1.0)], Better::Lower, 2).is_none());
+    fn the_results_beside_a_suite_are_linked_by_their_first_sentence() {
+        let root = std::env::temp_dir().join(format!("mag-beyond-{}", std::process::id()));
+        let out = root.join("paper");
+        for (folder, file, text) in [
+            ("paper", "grid.md", "# Not listed\n\nThe suite's own folder."),
+            ("grid-a", "grid.md", "# Grid `a.toml`\n\nMAG with a lever. More of it.\n\n| table |"),
+            ("scene-sweep", "sweep.md", "Expert over currents; yardstick scene1. Seeds..."),
+            ("empty", "notes.txt", "not a result"),
+        ] {
+            std::fs::create_dir_all(root.join(folder)).unwrap();
+            std::fs::write(root.join(folder).join(file), text).unwrap();
+        }
+        let mut w = String::new();
+        beyond(&mut w, &out).unwrap();
+        assert_eq!(
+            w,
+            "## Beyond this suite\n\nCommitted beside this report, each made by the command it names:\n\n\
+             - [`grid-a/grid.md`](../grid-a/grid.md): MAG with a lever.\n\
+             - [`scene-sweep/sweep.md`](../scene-sweep/sweep.md): Expert over currents; yardstick scene1.\n\n"
+        );
+        let mut none = String::new();
+        beyond(&mut none, &root.join("empty/nothing")).unwrap();
+        assert_eq!(none, "", "a folder with nothing beside it writes no section");
+        std::fs::remove_dir_all(&root).unwrap();
     }
 }

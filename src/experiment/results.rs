@@ -6,7 +6,7 @@ use std::path::Path;
 use anyhow::Context;
 use mag_protocol::run_dir::{self, RunDir};
 use mag_protocol::stats::Spread;
-use mag_sim::eval::{Pooled, Trace, TrackingSummary};
+use mag_sim::eval::{EpisodeStats, Pooled, Trace, TrackingSummary};
 
 use super::expert_folder;
 use super::suite::Spec;
@@ -20,6 +20,8 @@ pub struct Outcome {
     pub seed: u64,
     /// The tracking test of the policy (eqs. 12-14, Tables 2-4).
     pub test: Pooled,
+    /// Its episodes, for the intervals of the claims.
+    pub episodes: Vec<EpisodeStats>,
     /// Episode returns during training (Table 1; for the expert: of its test episodes, cut as
     /// training would cut them). NaN when a run was too short to finish an episode.
     pub reward: Spread,
@@ -29,11 +31,17 @@ pub struct Outcome {
     pub time_s: Option<f64>,
     /// (env steps, mean return of the recent training episodes).
     pub curve: Vec<(f64, f64)>,
+    /// The run's `metrics.csv` (empty for the expert).
+    pub metrics: Vec<MetricRow>,
+    /// The run's periodic evaluations (`validation.csv`; empty without them).
+    pub validation: Vec<crate::validation::Row>,
     /// The windowed mean return that ML-Agents plots (NaN for the expert).
     pub windowed: Windowed,
-    /// The paper-style test: one 2000-step simulation started near the target (none in
+    /// The paper-style test: ten 2000-step simulations started near the target (none in
     /// summaries written before it existed).
     pub paper_style: Option<TrackingSummary>,
+    /// The paper-style test's simulations (none without one).
+    pub paper_episodes: Vec<EpisodeStats>,
     pub trace: Option<Trace>,
 }
 
@@ -90,6 +98,25 @@ pub struct Cell {
     pub outcomes: Vec<Outcome>,
     /// Seeds whose run has not finished.
     pub missing: Vec<u64>,
+    /// Which of its runs' policies the cell reports.
+    pub policy: Choice,
+}
+
+/// The policy a cell reports: each run's last, or the best of its periodic evaluations when
+/// every run of the cell has one and they track closer over the seeds (mean d of the final
+/// tracking test); the d of both are kept for the report to say so.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Choice {
+    Last,
+    Best {
+        last_d: f64,
+        best_d: f64,
+    },
+    /// Every run has a best policy, and the last ones track closer.
+    LastOverBest {
+        last_d: f64,
+        best_d: f64,
+    },
 }
 
 /// Everything the report shows.
@@ -128,6 +155,8 @@ pub fn collect(
     seeds: u64,
 ) -> anyhow::Result<Results> {
     let mut cells: Vec<Cell> = Vec::new();
+    // Per cell, per finished run, its best policy's outcome when it has one.
+    let mut bests: Vec<Vec<Option<Outcome>>> = Vec::new();
     for s in specs {
         let idx = match cells.iter().position(|c| {
             c.algorithm == s.algorithm
@@ -144,14 +173,22 @@ pub fn collect(
                     memory: s.memory,
                     outcomes: Vec::new(),
                     missing: Vec::new(),
+                    policy: Choice::Last,
                 });
+                bests.push(Vec::new());
                 cells.len() - 1
             }
         };
-        match read_outcome(&s.folder(out), s.seed, true)? {
-            Some(o) => cells[idx].outcomes.push(o),
+        match read_run(&s.folder(out), s.seed)? {
+            Some((last, best)) => {
+                cells[idx].outcomes.push(last);
+                bests[idx].push(best);
+            }
             None => cells[idx].missing.push(s.seed),
         }
+    }
+    for (cell, best) in cells.iter_mut().zip(bests) {
+        choose(cell, best);
     }
     let mut expert = Vec::new();
     for (_, name) in scenes {
@@ -172,6 +209,40 @@ pub fn collect(
     })
 }
 
+/// Reports each run's best policy instead of its last when every run of the cell has one and
+/// they track closer over the seeds.
+fn choose(cell: &mut Cell, best: Vec<Option<Outcome>>) {
+    let Some(best) = best.into_iter().collect::<Option<Vec<Outcome>>>().filter(|b| !b.is_empty()) else {
+        return;
+    };
+    let d = |o: &[Outcome]| o.iter().map(|o| o.test.tracking.mean_distance).sum::<f64>() / o.len() as f64;
+    let (last_d, best_d) = (d(&cell.outcomes), d(&best));
+    if best_d < last_d {
+        cell.outcomes = best;
+        cell.policy = Choice::Best { last_d, best_d };
+    } else {
+        cell.policy = Choice::LastOverBest { last_d, best_d };
+    }
+}
+
+/// A finished run's outcome with its last policy and, when it kept one, with its best.
+fn read_run(dir: &Path, seed: u64) -> anyhow::Result<Option<(Outcome, Option<Outcome>)>> {
+    let Some(last) = read_outcome(dir, seed, true)? else { return Ok(None) };
+    let s: RunSummary = run_dir::read_json(&RunDir::new(dir).summary())?;
+    let best = s.best.and_then(|b| {
+        let tracking = b.tracking()?.clone();
+        Some(Outcome {
+            test: tracking.pooled,
+            episodes: tracking.per_episode,
+            paper_episodes: b.paper_style.as_ref().map_or_else(Vec::new, |p| p.per_episode.clone()),
+            paper_style: b.paper_style.map(|p| p.pooled.tracking),
+            // `trace.csv` is the last policy's first episode; the figures say so.
+            ..last.clone()
+        })
+    });
+    Ok(Some((last, best)))
+}
+
 fn read_outcome(dir: &Path, seed: u64, trained: bool) -> anyhow::Result<Option<Outcome>> {
     let files = RunDir::new(dir);
     let path = files.summary();
@@ -186,36 +257,66 @@ fn read_outcome(dir: &Path, seed: u64, trained: bool) -> anyhow::Result<Option<O
         return Ok(Some(Outcome {
             seed,
             test,
+            episodes: s.evaluation.per_episode,
             reward,
             training_capture_rate: f64::NAN,
             time_s: None,
             curve: Vec::new(),
+            metrics: Vec::new(),
+            validation: Vec::new(),
             windowed: Windowed::NONE,
+            paper_episodes: s.paper_style.as_ref().map_or_else(Vec::new, |p| p.per_episode.clone()),
             paper_style: s.paper_style.map(|p| p.pooled.tracking),
             trace,
         }));
     }
     let s: RunSummary = run_dir::read_json(&path)?;
-    let test = s.tracking().with_context(|| format!("{}: no tracking test", path.display()))?.pooled.clone();
+    let tracking = s.tracking().with_context(|| format!("{}: no tracking test", path.display()))?;
+    let (test, episodes) = (tracking.pooled.clone(), tracking.per_episode.clone());
     let rows = read_metrics(&files.metrics())?;
     let t = s.training;
     Ok(Some(Outcome {
         seed,
         test,
+        episodes,
         // A run too short to finish an episode has no reward statistics (its non-finite max
         // and min were written as null and read back as NaN): left out of the tables.
         reward: t.training_reward,
         training_capture_rate: t.training_capture_rate,
         time_s: Some(t.wall_time_s),
-        curve: rows.iter().filter(|r| r.2.is_finite()).map(|r| (r.0, r.2)).collect(),
-        windowed: Windowed::of(&rows),
+        curve: rows
+            .iter()
+            .filter(|r| r.episodic_return.is_finite())
+            .map(|r| (r.env_steps, r.episodic_return))
+            .collect(),
+        windowed: Windowed::of(
+            &rows.iter().map(|r| (r.env_steps, r.episodes, r.episodic_return)).collect::<Vec<_>>(),
+        ),
+        validation: match files.validation() {
+            v if v.exists() => crate::validation::read(&v)?,
+            _ => Vec::new(),
+        },
+        metrics: rows,
+        paper_episodes: s.paper_style.as_ref().map_or_else(Vec::new, |p| p.per_episode.clone()),
         paper_style: s.paper_style.map(|p| p.pooled.tracking.clone()),
         trace,
     }))
 }
 
-/// (env_steps, episodes, episodic_return) of every row of a run's `metrics.csv`.
-fn read_metrics(path: &Path) -> anyhow::Result<Vec<(f64, f64, f64)>> {
+/// A row of a run's `metrics.csv`, as far as the report reads it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MetricRow {
+    pub env_steps: f64,
+    /// Episodes finished in all.
+    pub episodes: f64,
+    /// Mean return and capture rate of the episodes finished since the row before (NaN when none).
+    pub episodic_return: f64,
+    pub capture_rate: f64,
+    pub wall_time_s: f64,
+}
+
+/// Every row of a run's `metrics.csv`.
+pub(crate) fn read_metrics(path: &Path) -> anyhow::Result<Vec<MetricRow>> {
     if !path.exists() {
         return Ok(Vec::new());
     }
@@ -225,6 +326,7 @@ fn read_metrics(path: &Path) -> anyhow::Result<Vec<(f64, f64, f64)>> {
         header.iter().position(|h| h == name).with_context(|| format!("{}: no column {name}", path.display()))
     };
     let (xs, es, ys) = (col("env_steps")?, col("episodes")?, col("episodic_return")?);
+    let (cs, ws) = (col("capture_rate")?, col("wall_time_s")?);
     let mut rows = Vec::new();
     for (i, row) in r.records().enumerate() {
         let row = row.with_context(|| format!("{} line {}", path.display(), i + 2))?;
@@ -233,7 +335,13 @@ fn read_metrics(path: &Path) -> anyhow::Result<Vec<(f64, f64, f64)>> {
                 .and_then(|v| v.parse::<f64>().ok())
                 .with_context(|| format!("{} line {}: column {k} is not a number", path.display(), i + 2))
         };
-        rows.push((get(xs)?, get(es)?, get(ys)?));
+        rows.push(MetricRow {
+            env_steps: get(xs)?,
+            episodes: get(es)?,
+            episodic_return: get(ys)?,
+            capture_rate: get(cs)?,
+            wall_time_s: get(ws)?,
+        });
     }
     Ok(rows)
 }

@@ -1,7 +1,7 @@
 //! Which runs a suite holds: every algorithm in every scene at the paper's long training length,
-//! PPO, GAIL and MAG in the first two scenes at its short one (section 4.3), and MAG with the
-//! paper's memory (an LSTM, `[ppo.memory]` at its defaults) in every scene at the long length,
-//! each over a number of seeds. The algorithms' configs are the shipped `configs/runs/*-scene1.toml`, which
+//! PPO, GAIL and MAG in the first two scenes at its short one (section 4.3), and, asked for, MAG
+//! with the paper's memory (an LSTM, `[ppo.memory]` at its defaults) in every scene at the long
+//! length, each over a number of seeds. The algorithms' configs are the shipped `configs/runs/*-scene1.toml`, which
 //! carry the paper's hyperparameters; the suite sets scene, steps and seed.
 
 use std::path::{Path, PathBuf};
@@ -157,11 +157,13 @@ pub fn base_config(a: Algorithm) -> &'static str {
     }
 }
 
-/// Every run of `suite` over `scenes` (given, named) and seeds `1..=seeds`.
+/// Every run of `suite` over `scenes` (given, named) and seeds `1..=seeds`; with `memory`, also
+/// MAG with the paper's memory in every scene at the long length.
 pub fn plan(
     suite: Suite,
     scenes: &[(String, String)],
     seeds: u64,
+    memory: bool,
     sets: &[Setting],
 ) -> anyhow::Result<Vec<Spec>> {
     let len = suite.lengths();
@@ -187,7 +189,7 @@ pub fn plan(
                 }
             }
         }
-        for seed in 1..=seeds {
+        for seed in (1..=seeds).filter(|_| memory) {
             let mut cfg = run_config(suite, Algorithm::Mag, scene, len.long, seed, sets)?;
             cfg.ppo.memory = Some(MemoryConfig::default());
             cfg.validate()?;
@@ -251,7 +253,7 @@ mod tests {
     fn the_paper_suite_holds_the_papers_runs() {
         let scenes: Vec<(String, String)> =
             (1..=3).map(|i| (format!("scene{i}"), format!("scene{i}"))).collect();
-        let specs = plan(Suite::Paper, &scenes, 3, &[]).unwrap();
+        let specs = plan(Suite::Paper, &scenes, 3, true, &[]).unwrap();
         // 4 algorithms x 3 scenes at 100k, 3 algorithms x 2 scenes at 20k, MAG with memory in 3
         // scenes at 100k, 3 seeds each.
         assert_eq!(specs.len(), (12 + 6 + 3) * 3);
@@ -263,5 +265,9 @@ mod tests {
         assert!(specs.iter().all(|s| s.cfg.ppo.max_steps == s.steps));
         let folders: std::collections::HashSet<_> = specs.iter().map(|s| s.folder(Path::new("r"))).collect();
         assert_eq!(folders.len(), specs.len(), "every run has its own folder");
+        assert!(specs.iter().all(|s| s.cfg.eval.every > 0), "every run keeps its best policy");
+        let plain = plan(Suite::Paper, &scenes, 5, false, &[]).unwrap();
+        assert_eq!(plain.len(), (12 + 6) * 5, "without --memory no run has memory");
+        assert!(plain.iter().all(|s| !s.memory));
     }
 }

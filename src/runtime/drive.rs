@@ -184,7 +184,7 @@ pub async fn run(a: DriveArgs) -> anyhow::Result<()> {
     );
     let mut controller = Controller::new(policy, a.max_vehicles);
     let served = serve(&session, &keys, a.id, &mut controller, stop).await;
-    transport::close(session, transport::CLOSE_TIMEOUT).await?;
+    transport::leave(session, "mag drive").await;
     served?;
     println!("mag drive: {}", serde_json::to_string(&controller.stats)?);
     Ok(())

@@ -198,7 +198,7 @@ pub async fn run(a: MonitorArgs) -> anyhow::Result<()> {
             break;
         }
     }
-    transport::close(session, transport::CLOSE_TIMEOUT).await?;
+    transport::leave(session, "mag monitor").await;
     Ok(())
 }
 

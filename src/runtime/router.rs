@@ -53,6 +53,6 @@ pub async fn run(a: RouterArgs) -> anyhow::Result<()> {
         if cfg.secure.is_some() { " (secure: QUIC/TLS 1.3, client certificates, access rules)" } else { "" }
     );
     let _ = shutdown.changed().await;
-    transport::close(session, transport::CLOSE_TIMEOUT).await?;
+    transport::leave(session, "router").await;
     Ok(())
 }

@@ -154,9 +154,7 @@ pub async fn run(a: TrainArgs) -> anyhow::Result<()> {
     let interrupted = sup.watch(&metrics, &mut shutdown).await?;
     sup.stop(interrupted).await;
     // Every process has ended: a session that is slow to close loses nothing of the run.
-    if let Err(e) = transport::close(session, transport::CLOSE_TIMEOUT).await {
-        tracing::warn!("mag train's own zenoh session: {e}");
-    }
+    transport::leave(session, "mag train's own session").await;
     if let Some(r) = &mut sup.router {
         r.stop(Duration::from_secs(5));
     }
@@ -195,6 +193,13 @@ impl Supervisor {
         let cfg = RunConfig::load_with(&a.config, &o)?;
         let scene = Scene::load(&cfg.scene)?;
         scene.auv().context("mag train runs the AUV scenes (use mag learn for pendulum)")?;
+        if cfg.eval.every > 0 {
+            tracing::warn!(
+                "[eval] every = {}: the periodic evaluations and the best policy are `mag learn`'s; this run \
+                 keeps its last policy",
+                cfg.eval.every
+            );
+        }
         let run_dir = RunDir::new(&a.out);
         let logs = run_dir.logs();
         std::fs::create_dir_all(&logs).with_context(|| format!("creating {}", logs.display()))?;

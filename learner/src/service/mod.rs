@@ -336,6 +336,12 @@ impl Ingest {
             self.control.put(&Control::Stop { reason: "the learner reached its step count".into() }).await?;
             *said = Some(Instant::now());
         }
+        // Ledgers that arrived while this loop was held up renew their leases before any lease is
+        // judged: a put blocked on a cut-off peer (Zenoh closes that link after its timeout) once
+        // held it 12 s, and an actor on another host that had sent a ledger every second expired.
+        while let Some(r) = self.ledgers.try_recv() {
+            self.on_ledger(r);
+        }
         for (actor, inc) in self.leases.expired(&mut self.books, self.phase.stopped()) {
             tracing::warn!(
                 "lease expired: actor {actor} ({inc:016x}) silent for over {:?}; its streams are closed",
@@ -352,6 +358,11 @@ impl Ingest {
         let c = match r.message {
             Err(e) => {
                 self.books.undecodable(e.reason());
+                // The first and then every power of two, so that a flood cannot flood the log.
+                let n: u64 = self.books.undecodable.values().sum();
+                if n.is_power_of_two() {
+                    tracing::warn!("an undecodable chunk on {} ({n} so far): {e}", r.key);
+                }
                 return Ok(());
             }
             Ok(c) => c,
@@ -508,7 +519,7 @@ impl Ingest {
             self.books.published.steps,
             self.books.consumed.steps
         );
-        transport::close(self.session, transport::CLOSE_TIMEOUT).await?;
+        transport::leave(self.session, "learner").await;
         Ok(())
     }
 }

@@ -64,6 +64,10 @@ pub struct ExpertConfig {
     /// Gain of the current estimator: the fraction of each step's unexplained drift added to
     /// the estimate (0 takes the water as still). Default 0.05.
     pub current_gain: f64,
+    /// Whether the estimated current's component along the track is taken off the surge speed
+    /// asked of the water (a following current otherwise carries the vehicle past the station,
+    /// which it cannot brake from; a head current holds it back). Default true.
+    pub current_feed_forward: bool,
 }
 
 impl Default for ExpertConfig {
@@ -93,6 +97,7 @@ impl Default for ExpertConfig {
             replan_every: 0.1,
             wall_cost: 3.0,
             current_gain: 0.05,
+            current_feed_forward: true,
         }
     }
 }
