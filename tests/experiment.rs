@@ -186,6 +186,7 @@ fn a_grid_trains_every_combination_and_seed_and_resumes() {
         2,
         "{md}"
     );
+    assert!(!md.contains("Sample efficiency"), "Pendulum's episodes cannot end in a capture: {md}");
     // What made it: the invocation that trained (its command and commit), and the commit now.
     let made_by = |md: &str| md.lines().filter(|l| l.starts_with("- `") && l.contains("--grid")).count();
     assert_eq!(made_by(&md), 1, "{md}");

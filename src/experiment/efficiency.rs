@@ -89,6 +89,45 @@ fn cell(reached: &[Option<Reached>], steps: u64) -> String {
     format!("{}/{}: {:.0} steps, {:.0} s", got.len(), reached.len(), s, w)
 }
 
+/// The capture-rate cells of a group of seeds' runs (one per level of [`CAPTURE_LEVELS`]), or
+/// `None` when none of the runs finished an episode in a whole window.
+pub fn capture_cells(runs: &[&[MetricRow]], steps: u64) -> Option<Vec<String>> {
+    if !runs.iter().any(|rows| windows(rows).iter().any(|w| w.episodes >= 1.0)) {
+        return None;
+    }
+    let at =
+        |level: f64| cell(&runs.iter().map(|rows| capture_reached(rows, level)).collect::<Vec<_>>(), steps);
+    Some(CAPTURE_LEVELS.iter().map(|&l| at(l)).collect())
+}
+
+/// A grid's sample-efficiency section: for each combination (its label, its run length in env
+/// steps, each seed's training rows), when its seeds first reached the capture rates the suite's
+/// table times. Empty when no run finished an episode in a whole window.
+pub fn write_grid(w: &mut String, combinations: &[(String, u64, Vec<Vec<MetricRow>>)]) -> std::fmt::Result {
+    let rows: Vec<(&str, Vec<String>)> = combinations
+        .iter()
+        .filter_map(|(label, steps, runs)| {
+            let runs: Vec<&[MetricRow]> = runs.iter().map(Vec::as_slice).collect();
+            let label = if label.is_empty() { "the config as it is" } else { label.as_str() };
+            Some((label, capture_cells(&runs, *steps)?))
+        })
+        .collect();
+    if rows.is_empty() {
+        return Ok(());
+    }
+    writeln!(
+        w,
+        "\nSample efficiency: when each run first reached a training capture rate of 0.5 and of 0.9, counted \
+         as the paper suite's table counts it (whole windows of {WINDOW_STEPS:.0} env steps from the second on): \
+         seeds that reached it of all, then the median env steps and training wall time over those seeds.\n"
+    )?;
+    writeln!(w, "| combination | capture rate 0.5 | capture rate 0.9 |\n|---|---|---|")?;
+    for (label, cells) in rows {
+        writeln!(w, "| {label} | {} | {} |", cells[0], cells[1])?;
+    }
+    Ok(())
+}
+
 pub fn write(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
     writeln!(w, "## Sample efficiency ({long} steps)\n")?;
     writeln!(
@@ -116,12 +155,9 @@ pub fn write(w: &mut String, r: &Results, long: u64) -> anyhow::Result<()> {
         };
         for &a in &ALGORITHMS {
             let Some(c) = r.cell(a, s, long) else { continue };
-            let levels: Vec<String> = CAPTURE_LEVELS
-                .iter()
-                .map(|&l| {
-                    cell(&c.outcomes.iter().map(|o| capture_reached(&o.metrics, l)).collect::<Vec<_>>(), long)
-                })
-                .collect();
+            let runs: Vec<&[MetricRow]> = c.outcomes.iter().map(|o| o.metrics.as_slice()).collect();
+            let levels = capture_cells(&runs, long)
+                .unwrap_or_else(|| vec!["no training episode finished".into(); CAPTURE_LEVELS.len()]);
             let held = if c.outcomes.iter().all(|o| o.validation.is_empty()) {
                 "no periodic evaluations".to_string()
             } else {
@@ -158,6 +194,27 @@ mod tests {
         assert_eq!(capture_reached(&rows[..2], 0.5), None);
         assert_eq!(capture_reached(&[], 0.5), None);
         assert_eq!(capture_reached(&[row(4096.0, 4.0, 1.0)], 0.5), None, "the first window does not count");
+    }
+
+    #[test]
+    fn a_grid_times_its_combinations_and_leaves_out_runs_without_episodes() {
+        let reached = vec![row(10_000.0, 1.0, 0.0), row(20_000.0, 3.0, 1.0), row(30_000.0, 4.0, 1.0)];
+        let never = vec![row(10_000.0, 1.0, 0.0), row(20_000.0, 3.0, 0.0)];
+        let no_episodes = vec![row(10_000.0, 0.0, f64::NAN), row(20_000.0, 0.0, f64::NAN)];
+        let mut w = String::new();
+        write_grid(
+            &mut w,
+            &[
+                ("lr = 1".into(), 30_000, vec![reached, never]),
+                ("lr = 2".into(), 30_000, vec![no_episodes.clone()]),
+            ],
+        )
+        .unwrap();
+        assert!(w.contains("| lr = 1 | 1/2: 20000 steps, 20 s | 1/2: 20000 steps, 20 s |"), "{w}");
+        assert!(!w.contains("lr = 2"), "runs that finished no episode have no row: {w}");
+        let mut none = String::new();
+        write_grid(&mut none, &[("lr = 2".into(), 30_000, vec![no_episodes])]).unwrap();
+        assert!(none.is_empty(), "{none}");
     }
 
     #[test]

@@ -24,7 +24,9 @@ use mag_sim::scene::Scene;
 use serde::Deserialize;
 
 use super::curves::CurveRun;
+use super::efficiency;
 use super::provenance::{Invocation, made_by};
+use super::results::{MetricRow, read_metrics};
 use crate::run_config::{Overrides, RunConfig};
 use crate::run_end::FinalTest;
 use crate::setting::Setting;
@@ -72,6 +74,13 @@ struct GridRun {
 impl GridRun {
     fn folder(&self, out: &Path) -> PathBuf {
         out.join("runs").join(format!("{:03}-seed{}", self.combination, self.cfg.seed))
+    }
+
+    /// Its combination's settings, `path = value, ...`.
+    fn label(&self) -> String {
+        let settings: Vec<String> =
+            self.settings.iter().map(|s| format!("{} = {}", s.path.join("."), shown(&s.value))).collect();
+        settings.join(", ")
     }
 }
 
@@ -231,6 +240,7 @@ fn write_tables(
         .collect();
     csv.write_record(&header)?;
     let mut by_combination: BTreeMap<usize, (Vec<String>, Vec<[f64; 6]>)> = BTreeMap::new();
+    let mut training: BTreeMap<usize, (String, u64, Vec<Vec<MetricRow>>)> = BTreeMap::new();
     for r in runs {
         let Ok(text) = std::fs::read_to_string(RunDir::new(r.folder(out)).summary()) else { continue };
         let summary: RunSummary = serde_json::from_str(&text).context("reading a grid run's summary.json")?;
@@ -244,6 +254,15 @@ fn write_tables(
         csv.write_record(row)?;
         let entry = by_combination.entry(r.combination).or_insert_with(|| (values, Vec::new()));
         entry.1.push(m);
+        // Only the AUV scenes' episodes can end in a capture (their test is a tracking test).
+        if matches!(summary.evaluation, Some(Evaluation::Tracking(_))) {
+            let rows = read_metrics(&r.folder(out).join("metrics.csv"))?;
+            training
+                .entry(r.combination)
+                .or_insert_with(|| (r.label(), r.cfg.steps, Vec::new()))
+                .2
+                .push(rows);
+        }
     }
     csv.flush()?;
     let mut md = format!(
@@ -268,16 +287,12 @@ fn write_tables(
         let row: Vec<String> = values.iter().cloned().chain([ms.len().to_string()]).chain(cells).collect();
         md.push_str(&format!("| {} |\n", row.join(" | ")));
     }
+    efficiency::write_grid(&mut md, &training.into_values().collect::<Vec<_>>())?;
     let curve_runs: Vec<CurveRun> = runs
         .iter()
         .map(|r| CurveRun {
             combination: r.combination,
-            label: r
-                .settings
-                .iter()
-                .map(|s| format!("{} = {}", s.path.join("."), shown(&s.value)))
-                .collect::<Vec<_>>()
-                .join(", "),
+            label: r.label(),
             seed: r.cfg.seed,
             folder: r.folder(out),
         })

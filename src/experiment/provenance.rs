@@ -70,6 +70,12 @@ pub fn record(out: &Path, ran: Option<f64>) -> anyhow::Result<Vec<Invocation>> {
 /// The "made by" lines of a report: the wall time summed over `invocations`, each invocation's
 /// command, commit and time, and the commit that writes the report now.
 pub fn made_by(invocations: &[Invocation]) -> String {
+    let written = format!("This report was written at commit {}.\n", source_commit());
+    if invocations.is_empty() {
+        return format!(
+            "No invocation that ran its jobs was recorded (they came before `{FILE}`).\n\n{written}"
+        );
+    }
     let total = invocations.iter().fold(0.0, |t, i| t + i.seconds);
     let mut text = format!(
         "Wall-clock time: {:.0} s ({:.1} min) over {} invocation(s), on {} cores. Made by:\n\n",
@@ -81,7 +87,8 @@ pub fn made_by(invocations: &[Invocation]) -> String {
     for i in invocations {
         text.push_str(&format!("- `{}` at commit {}, {:.0} s\n", i.command, i.commit, i.seconds));
     }
-    text.push_str(&format!("\nThis report was written at commit {}.\n", source_commit()));
+    text.push('\n');
+    text.push_str(&written);
     text
 }
 
@@ -112,5 +119,16 @@ mod tests {
         assert!(!first[1].commit.is_empty() && first[1].seconds == 30.0);
         assert_eq!(record(&dir, None).unwrap(), first, "a resumption that ran nothing adds nothing");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_report_without_recorded_invocations_says_so_and_names_its_writer() {
+        let none = made_by(&[]);
+        assert!(none.starts_with("No invocation") && none.contains(&source_commit()), "{none}");
+        let one = made_by(&[Invocation { seconds: 90.0, commit: "abc".into(), command: "mag x".into() }]);
+        assert!(
+            one.contains("90 s (1.5 min) over 1 invocation(s)") && one.contains("`mag x` at commit abc"),
+            "{one}"
+        );
     }
 }
