@@ -1,8 +1,10 @@
 //! `mag experiment --grid FILE.toml`: any run config over lists of values and seeds. Every
 //! combination of the listed values is trained once per seed with `mag learn`'s in-process
 //! trainer, in `<out>/runs/<combination>-seed<n>`, and the results go to `<out>/grid.csv` (a
-//! row per run) and `<out>/grid.md` (a row per combination, mean and spread over seeds). As in
-//! the suite, a finished run is not redone and one made from another config is refused.
+//! row per run) and `<out>/grid.md` (a row per combination, mean and spread over seeds; in AUV
+//! scenes also when its runs first reached the training capture rates the suite's
+//! sample-efficiency table times). As in the suite, a finished run is not redone and one made
+//! from another config is refused.
 //!
 //! ```toml
 //! config = "../configs/runs/ppo-scene1.toml"  # relative to the grid file
